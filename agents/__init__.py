@@ -1,0 +1,1 @@
+"""DDPG + HER agent (networks, normalizer, replay, HER sampler, losses)."""

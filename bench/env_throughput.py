@@ -1,0 +1,103 @@
+"""Env steps/s of reset + random-action episodes, for one env and backend over batch sizes.
+
+  python bench/env_throughput.py --env wall --backend native --batch 64 256
+  python bench/env_throughput.py --env wall --backend mjx --batch 1024 4096 8192 --json
+
+Each measurement jit-compiles one program (vmapped reset, then a lax.scan over the episode
+with uniform random actions), runs it once to warm up, then repeats it for about --seconds.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import sys
+import time
+from pathlib import Path
+
+import jax
+import jax.numpy as jnp
+import tyro
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+import mjx_envs  # noqa: E402
+
+
+@dataclasses.dataclass
+class Args:
+  env: str = "wall"
+  """Registered env name."""
+  backend: str = "auto"
+  """auto | mjx | native."""
+  batch: tuple[int, ...] = (64, 256)
+  """Numbers of envs stepped at once (one row each)."""
+  seconds: float = 10.0
+  """Approximate measuring time per batch size (after compile and warm-up)."""
+  native_threads: int = 0
+  """Threads of the native backend (0: all CPUs)."""
+  json: bool = False
+  """Print the rows as JSON instead of a table."""
+
+
+def rollout_fn(env):
+  def rollout(key):
+    k_reset, k_act = jax.random.split(key)
+    keys = jax.random.split(k_reset, rollout.batch)
+    state = jax.vmap(env.reset)(keys)
+
+    def body(state, k):
+      a = jax.random.uniform(k, (rollout.batch, env.action_size), minval=-1.0, maxval=1.0)
+      state = jax.vmap(env.step)(state, a)
+      return state, state.reward.sum()
+
+    state, rewards = jax.lax.scan(body, state, jax.random.split(k_act, env.episode_length))
+    return rewards.sum() + state.obs["achieved_goal"].sum()
+  return rollout
+
+
+def measure(env, batch: int, seconds: float) -> dict:
+  fn = rollout_fn(env)
+  fn.batch = batch
+  key = jax.random.PRNGKey(0)
+  t0 = time.perf_counter()
+  compiled = jax.jit(fn).lower(key).compile()
+  compile_s = time.perf_counter() - t0
+  jax.block_until_ready(compiled(key))  # warm-up
+  episodes, t0 = 0, time.perf_counter()
+  while True:
+    key, sub = jax.random.split(key)
+    jax.block_until_ready(compiled(sub))
+    episodes += 1
+    elapsed = time.perf_counter() - t0
+    if elapsed >= seconds:
+      break
+  device = jax.devices()[0]
+  stats = device.memory_stats() or {}
+  return {
+      "env": env.name, "backend": env.backend, "device": device.device_kind, "batch": batch,
+      "compile_s": round(compile_s, 2),
+      "env_steps_per_s": round(episodes * batch * env.episode_length / elapsed, 1),
+      "peak_memory_bytes": stats.get("peak_bytes_in_use"),
+  }
+
+
+def main(args: Args) -> None:
+  env = mjx_envs.make(args.env, backend=args.backend, native_threads=args.native_threads)
+  rows = []
+  for b in args.batch:
+    rows.append(measure(env, b, args.seconds))
+    if not args.json:
+      print(f"  measured batch {b}: {rows[-1]['env_steps_per_s']:,.0f} env steps/s",
+            file=sys.stderr)
+  if args.json:
+    print(json.dumps(rows, indent=1))
+    return
+  head = f"{'env':<8} {'backend':<7} {'device':<22} {'batch':>6} {'compile s':>9} {'env steps/s':>12}"
+  print(head)
+  for r in rows:
+    print(f"{r['env']:<8} {r['backend']:<7} {r['device'][:22]:<22} {r['batch']:>6} "
+          f"{r['compile_s']:>9.1f} {r['env_steps_per_s']:>12,.0f}")
+
+
+if __name__ == "__main__":
+  main(tyro.cli(Args))

@@ -1,0 +1,29 @@
+"""Goal-conditioned Fetch envs of the creativity paper, on MJX or native MuJoCo.
+
+  env = mjx_envs.make("wall")               # backend "auto": mjx on a GPU, native on a CPU
+  state = jax.jit(jax.vmap(env.reset))(keys)
+  state = jax.jit(jax.vmap(env.step))(state, actions)
+"""
+
+from __future__ import annotations
+
+from mjx_envs.config import DEFAULT_CONFIGS, TaskConfig, default_config
+from mjx_envs.env import Env, State
+
+
+def names() -> list[str]:
+  """Every registered env name."""
+  return list(DEFAULT_CONFIGS)
+
+
+def make(name: str, backend: str = "auto", native_threads: int = 0, **overrides) -> Env:
+  """The env `name` with its default config updated by `overrides` (TaskConfig fields).
+
+  backend: "auto" (mjx where JAX sees a GPU, else native), "mjx" or "native".
+  native_threads: CPU threads of the native backend (0: all).
+  """
+  cfg = default_config(name).replace(**overrides)
+  return Env(name, cfg, backend=backend, native_threads=native_threads)
+
+
+__all__ = ["Env", "State", "TaskConfig", "default_config", "make", "names"]

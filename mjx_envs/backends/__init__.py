@@ -1,0 +1,30 @@
+"""Physics backends: the same MJCF stepped by MJX (JAX) or by native MuJoCo threads.
+
+Both expose `reset(qpos, mocap_pos, ctrl) -> data`, `step(data, ctrl, mocap_pos) -> data` and
+`sensordata(data)`, pure functions of arrays for one env that work under jit and vmap. After a
+step, sensordata describes the state at the start of the last substep, as mj_step leaves it.
+"""
+
+from __future__ import annotations
+
+import jax
+
+BACKENDS = ("auto", "mjx", "native")
+
+
+def resolve_backend(backend: str) -> str:
+  """'auto' is 'mjx' where JAX sees a GPU and 'native' otherwise."""
+  if backend not in BACKENDS:
+    raise ValueError(f"unknown backend {backend!r}; valid: {', '.join(BACKENDS)}")
+  if backend == "auto":
+    return "mjx" if jax.default_backend() == "gpu" else "native"
+  return backend
+
+
+def make_physics(backend: str, mj_model, n_substeps: int, mocap_quat, native_threads: int = 0):
+  backend = resolve_backend(backend)
+  if backend == "mjx":
+    from mjx_envs.backends.mjx_backend import MjxPhysics
+    return MjxPhysics(mj_model, n_substeps, mocap_quat)
+  from mjx_envs.backends.native_backend import NativePhysics
+  return NativePhysics(mj_model, n_substeps, mocap_quat, native_threads)

@@ -1,0 +1,34 @@
+"""MJX backend: the physics as a JAX program (vmapped over envs, for the GPU)."""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+import mujoco
+import numpy as np
+from mujoco import mjx
+
+
+class MjxPhysics:
+  name = "mjx"
+
+  def __init__(self, mj_model: mujoco.MjModel, n_substeps: int, mocap_quat: np.ndarray):
+    self.n_substeps = n_substeps
+    self.model = mjx.put_model(mj_model, impl="jax")
+    self._data0 = mjx.make_data(self.model, impl="jax")
+    self._mocap_quat = jnp.asarray(mocap_quat, jnp.float32)[None]
+    self._nv = mj_model.nv
+
+  def reset(self, qpos, mocap_pos, ctrl) -> mjx.Data:
+    d = self._data0.replace(
+        qpos=qpos, qvel=jnp.zeros(self._nv, jnp.float32), ctrl=ctrl,
+        mocap_pos=mocap_pos[None], mocap_quat=self._mocap_quat)
+    return mjx.forward(self.model, d)
+
+  def step(self, d: mjx.Data, ctrl, mocap_pos) -> mjx.Data:
+    d = d.replace(ctrl=ctrl, mocap_pos=mocap_pos[None])
+    return jax.lax.fori_loop(0, self.n_substeps, lambda _, x: mjx.step(self.model, x), d)
+
+  @staticmethod
+  def sensordata(d: mjx.Data):
+    return d.sensordata

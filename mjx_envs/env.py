@@ -1,0 +1,109 @@
+"""The goal-conditioned Fetch env of every task: pure reset/step over a physics backend."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+from flax import struct
+
+from mjx_envs import readout, reward, sampling
+from mjx_envs.backends import make_physics, resolve_backend
+from mjx_envs.config import TaskConfig
+from mjx_envs.scene import GRIPPER_QUAT, build_scene
+
+
+@struct.dataclass
+class State:
+  """One env's state (leading batch axes under vmap)."""
+  data: Any      # physics state of the backend (mjx.Data or NativeData)
+  obs: dict      # observation, achieved_goal, desired_goal
+  reward: jax.Array
+  done: jax.Array
+  info: dict     # per-step flags: is_success, grasped, touching, box_on_table, ...
+  steps: jax.Array  # env steps taken in this episode (int32)
+
+
+class Env:
+  """A task of the registry on one backend. Static Python object; its methods are pure."""
+
+  goal_size = 3
+  action_size = 4
+
+  def __init__(self, name: str, config: TaskConfig, backend: str = "auto",
+               native_threads: int = 0):
+    self.name = name
+    self.config = config
+    self.backend = resolve_backend(backend)
+    self.scene = build_scene(config)
+    self.mj_model = self.scene.mj_model
+    self.episode_length = config.episode_length
+    self.dt = config.dt
+    self.physics = make_physics(self.backend, self.mj_model, config.n_substeps, GRIPPER_QUAT,
+                                native_threads)
+    self.observation_size = {True: 19 if config.drop_box_rotation else 25,
+                             False: 10}[config.has_object]
+    self._ws_low = jnp.asarray(config.workspace_low, jnp.float32)
+    self._ws_high = jnp.asarray(config.workspace_high, jnp.float32)
+    self._init_qpos = jnp.asarray(self.scene.init_qpos, jnp.float32)
+    self._init_grip = jnp.asarray(self.scene.init_grip_pos, jnp.float32)
+    self._ctrl_low, self._ctrl_high = self.scene.finger_ctrl_range
+
+  def __repr__(self):
+    return f"Env({self.name!r}, backend={self.backend!r})"
+
+  # The reward HER also calls ------------------------------------------------------------------
+
+  def compute_reward(self, achieved_goal, desired_goal):
+    """-1 where |achieved - desired| > distance_threshold, else 0; vectorised."""
+    return reward.sparse_reward(achieved_goal, desired_goal, self.config.distance_threshold)
+
+  # Pure API -----------------------------------------------------------------------------------
+
+  def reset(self, key, progress=0.0) -> State:
+    """A new episode: box and target sampled from `key`; `progress` = global env steps."""
+    k_box, k_goal = jax.random.split(key)
+    qpos = self._init_qpos
+    if self.config.has_object:
+      xy = sampling.sample_box_xy(k_box, self.config, self.scene)
+      adr = self.scene.box_qpos_adr
+      box = jnp.concatenate([xy, jnp.array([self.scene.box_rest_z, 1.0, 0.0, 0.0, 0.0])])
+      qpos = qpos.at[adr:adr + 7].set(box)
+    goal = sampling.sample_target(k_goal, self.config, self.scene, progress)
+    ctrl = jnp.zeros(self.mj_model.nu, jnp.float32)
+    data = self.physics.reset(qpos, self._init_grip, ctrl)
+    return self._state(data, goal, jnp.zeros((), jnp.int32))
+
+  def step(self, state: State, action) -> State:
+    """Apply action (4,) in [-1, 1] for dt seconds."""
+    action = jnp.asarray(action)
+    if action.shape != (self.action_size,):
+      raise ValueError(
+          f"{self.name}: action must have shape ({self.action_size},) per env (vmap over envs "
+          f"for a batch), got {action.shape}")
+    action = jnp.clip(action.astype(jnp.float32), -1.0, 1.0)
+    r = readout.read(self.physics.sensordata(state.data), self.scene)
+    mocap = jnp.clip(r.grip_pos + self.config.max_grip_delta * action[:3], self._ws_low,
+                     self._ws_high)
+    if self.config.block_gripper:
+      ctrl = jnp.zeros(self.mj_model.nu, jnp.float32)
+    else:  # as Fetch: position target = current finger position + action[3]
+      ctrl = jnp.clip(r.finger_qpos + action[3], self._ctrl_low, self._ctrl_high)
+    data = self.physics.step(state.data, ctrl, mocap)
+    return self._state(data, state.obs["desired_goal"], state.steps + 1)
+
+  def _state(self, data, goal, steps) -> State:
+    cfg = self.config
+    r = readout.read(self.physics.sensordata(data), self.scene)
+    achieved = readout.achieved_goal(r, cfg.has_object)
+    obs = {
+        "observation": readout.observation(r, self.dt, cfg.has_object, cfg.drop_box_rotation),
+        "achieved_goal": achieved,
+        "desired_goal": goal,
+    }
+    rew = self.compute_reward(achieved, goal)
+    info = readout.info_flags(r, self.scene, rew == 0.0)
+    return State(data=data, obs=obs, reward=rew, done=steps >= self.episode_length, info=info,
+                 steps=steps)

@@ -1,0 +1,58 @@
+"""Scripted gripper motions for behaviour tests (native backend, one env)."""
+
+from __future__ import annotations
+
+import functools
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+import mjx_envs
+
+
+@functools.lru_cache(maxsize=None)
+def native_env(name: str, **overrides) -> mjx_envs.Env:
+  return mjx_envs.make(name, backend="native", **overrides)
+
+
+@functools.lru_cache(maxsize=None)
+def _jitted(env):
+  return jax.jit(env.reset), jax.jit(env.step)
+
+
+def reset_with_box(env, key, box_xy):
+  """Reset, then put the box at box_xy (resting) by rebuilding the physics state."""
+  reset, _ = _jitted(env)
+  state = reset(key)
+  adr = env.scene.box_qpos_adr
+  qpos = jnp.asarray(env.scene.init_qpos, jnp.float32).at[adr:adr + 7].set(
+      jnp.array([box_xy[0], box_xy[1], env.scene.box_rest_z, 1, 0, 0, 0], jnp.float32))
+  data = env.physics.reset(qpos, jnp.asarray(env.scene.init_grip_pos, jnp.float32),
+                           jnp.zeros(env.mj_model.nu, jnp.float32))
+  return env._state(data, state.obs["desired_goal"], state.steps)
+
+
+def goto_action(grip, target, finger=0.0, gain=1.0):
+  """Action moving the grip toward target (clipped to the 5 cm per step the env allows)."""
+  delta = np.clip(gain * (np.asarray(target) - np.asarray(grip)) / 0.05, -1, 1)
+  return np.concatenate([delta, [finger]]).astype(np.float32)
+
+
+def run_script(env, state, targets, finger=-1.0):
+  """Step toward each target of the list in turn (one env step each); returns the states."""
+  _, step = _jitted(env)
+  states = [state]
+  for target in targets:
+    grip = np.asarray(state.obs["observation"][:3])
+    state = step(state, jnp.asarray(goto_action(grip, target, finger)))
+    states.append(state)
+  return states
+
+
+def box_positions(states):
+  return np.array([np.asarray(s.obs["achieved_goal"]) for s in states])
+
+
+def grip_positions(states):
+  return np.array([np.asarray(s.obs["observation"][:3]) for s in states])
