@@ -1,0 +1,77 @@
+"""The mjx backend: jitted and vmapped like native, and in agreement with it.
+
+MJX compiles slowly on a CPU (about 40 s per jitted function for this arm), so this module
+compiles one vmapped reset and one vmapped step and shares them.
+"""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+import mjx_envs
+from scripted import goto_action, native_env
+
+N_ENVS = 2
+N_STEPS = 14
+# Agreement over N_STEPS env steps of an approach-and-slow-push sequence (measured: grip
+# within 3 mm, box within 6 mm after a 10 cm push). The two backends differ
+# in float32 vs float64 arithmetic and in their solvers' arithmetic; the gripper's path
+# through the stiff weld amplifies that to a few millimetres.
+POS_TOL = 0.01
+
+
+@pytest.fixture(scope="module")
+def mjx_fns():
+  env = mjx_envs.make("wall", backend="mjx")
+  return env, jax.jit(jax.vmap(env.reset)), jax.jit(jax.vmap(env.step))
+
+
+def _native_rollout(keys):
+  env = native_env("wall")
+  step = jax.jit(jax.vmap(env.step))
+  state = jax.jit(jax.vmap(env.reset))(keys)
+  states, actions = [state], []
+  for t in range(N_STEPS):
+    obs = np.asarray(state.obs["observation"])
+    grip, box = obs[:, :3], obs[:, 3:6]
+    # over the box, down beside it, then push it along +x
+    aim = box + np.array([-0.06, 0.0, 0.06 if t < 5 else 0.0])
+    gain = 1.0
+    if t >= 8:  # a slow push: fast impacts on the soft box are chaotic in both backends
+      aim, gain = box + np.array([0.05, 0.0, 0.0]), 0.3
+    a = np.stack([goto_action(g, p, finger=-1.0, gain=gain) for g, p in zip(grip, aim)])
+    actions.append(a)
+    state = step(state, jnp.asarray(a))
+    states.append(state)
+  return states, actions
+
+
+def test_mjx_reset_and_step_shapes(mjx_fns):
+  env, reset, step = mjx_fns
+  assert env.backend == "mjx"
+  state = reset(jax.random.split(jax.random.PRNGKey(0), N_ENVS))
+  state = step(state, jnp.zeros((N_ENVS, 4)))
+  assert state.obs["observation"].shape == (N_ENVS, 25)
+  assert state.reward.shape == (N_ENVS,) and (state.steps == 1).all()
+  for v in jax.tree.leaves(state.obs):
+    assert np.isfinite(np.asarray(v)).all()
+
+
+def test_mjx_and_native_agree_on_one_action_sequence(mjx_fns):
+  _, reset, step = mjx_fns
+  keys = jax.random.split(jax.random.PRNGKey(11), N_ENVS)
+  native_states, actions = _native_rollout(keys)
+  state = reset(keys)
+  np.testing.assert_allclose(state.obs["desired_goal"], native_states[0].obs["desired_goal"],
+                             atol=1e-6)
+  np.testing.assert_allclose(state.obs["observation"], native_states[0].obs["observation"],
+                             atol=1e-4)
+  for t, a in enumerate(actions):
+    state = step(state, jnp.asarray(a))
+    ref = native_states[t + 1]
+    grip_err = np.abs(state.obs["observation"][:, :3] - ref.obs["observation"][:, :3]).max()
+    box_err = np.abs(state.obs["achieved_goal"] - ref.obs["achieved_goal"]).max()
+    assert grip_err < POS_TOL and box_err < POS_TOL, (t, grip_err, box_err)
+  moved = np.abs(native_states[-1].obs["achieved_goal"] - native_states[0].obs["achieved_goal"]).max()
+  assert moved > 0.05  # the sequence does push the box along
