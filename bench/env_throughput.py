@@ -9,6 +9,7 @@ with uniform random actions), runs it once to warm up, then repeats it for about
 
 from __future__ import annotations
 
+import ast
 import dataclasses
 import json
 import sys
@@ -37,6 +38,18 @@ class Args:
   """Threads of the native backend (0: all CPUs)."""
   json: bool = False
   """Print the rows as JSON instead of a table."""
+  set: tuple[str, ...] = ()
+  """Config overrides KEY=VALUE (Python literals), e.g. --set n_substeps=5 physics_timestep=0.0092."""
+
+
+def parse_overrides(pairs) -> dict:
+  out = {}
+  for p in pairs:
+    if "=" not in p:
+      raise SystemExit(f"--set expects KEY=VALUE, got {p!r}")
+    k, v = p.split("=", 1)
+    out[k] = ast.literal_eval(v)
+  return out
 
 
 def rollout_fn(env):
@@ -78,11 +91,15 @@ def measure(env, batch: int, seconds: float) -> dict:
       "compile_s": round(compile_s, 2),
       "env_steps_per_s": round(episodes * batch * env.episode_length / elapsed, 1),
       "peak_memory_bytes": stats.get("peak_bytes_in_use"),
+      "overrides": measure.overrides,
   }
 
 
 def main(args: Args) -> None:
-  env = mjx_envs.make(args.env, backend=args.backend, native_threads=args.native_threads)
+  overrides = parse_overrides(args.set)
+  env = mjx_envs.make(args.env, backend=args.backend, native_threads=args.native_threads,
+                      **overrides)
+  measure.overrides = overrides
   rows = []
   for b in args.batch:
     rows.append(measure(env, b, args.seconds))

@@ -28,6 +28,9 @@ class TaskConfig:
   """Constraint solver iterations (Newton)."""
   ls_iterations: int = 8
   """Line-search iterations of the solver."""
+  max_contact_points: int = -1
+  """MJX only: keep at most this many contacts per contact dimension (the deepest); -1 keeps
+  all. Native MuJoCo always keeps every contact."""
 
   has_object: bool = True
   """Whether the task has the box (False for Reach)."""

@@ -75,7 +75,7 @@ def _apply_config(m: mujoco.MjModel, cfg: TaskConfig) -> None:
       if name.startswith("box_table") and cfg.table_friction is not None:
         friction = cfg.table_friction
       m.pair_friction[i, :2] = friction
-  if m.body("box").id if _has_body(m, "box") else False:
+  if _has_body(m, "box"):
     box = m.body("box").id
     scale = cfg.box_mass / m.body_mass[box]
     m.body_mass[box] *= scale
@@ -124,7 +124,10 @@ def build_scene(cfg: TaskConfig) -> Scene:
   path = ASSETS / cfg.scene
   if not path.exists():
     raise ValueError(f"scene file {path} does not exist")
-  m = mujoco.MjModel.from_xml_path(str(path))
+  spec = mujoco.MjSpec.from_file(str(path))
+  if cfg.max_contact_points > 0:  # read by MJX's collision driver; native keeps every contact
+    spec.add_numeric(name="max_contact_points", data=[cfg.max_contact_points])
+  m = spec.compile()
   _apply_config(m, cfg)
   sensors = _sensor_slices(m)
 

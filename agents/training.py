@@ -1,0 +1,133 @@
+"""DDPG + HER training state and the jitted cycle and epoch."""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+import optax
+from flax import struct
+
+from agents import her, losses, normalizer, replay
+from agents.config import AgentConfig
+from agents.networks import Actor, Critic
+from agents.rollout import rollout
+
+
+@struct.dataclass
+class TrainingState:
+  actor_params: dict
+  critic_params: dict
+  target_actor_params: dict
+  target_critic_params: dict
+  actor_opt: optax.OptState
+  critic_opt: optax.OptState
+  norm_o: normalizer.NormalizerState
+  norm_g: normalizer.NormalizerState
+  replay: replay.ReplayState
+  env_steps: jax.Array   # () int32: exploration env steps so far
+  grad_steps: jax.Array  # () int32
+  key: jax.Array
+
+
+class DDPGHER:
+  """Static description of the learner for one env; its methods are pure functions."""
+
+  def __init__(self, env, cfg: AgentConfig):
+    self.env, self.cfg = env, cfg
+    self.T = env.episode_length
+    self.gamma = cfg.discount(self.T)
+    self.capacity = replay.capacity_episodes(cfg.buffer_size, self.T)
+    if cfg.num_envs > self.capacity:
+      raise ValueError(f"num_envs={cfg.num_envs} episodes per cycle exceed the replay "
+                       f"({cfg.buffer_size} transitions = {self.capacity} episodes)")
+    if cfg.batch_size > cfg.buffer_size:
+      raise ValueError(f"batch_size={cfg.batch_size} is larger than buffer_size={cfg.buffer_size}")
+    her.relabel_probability(cfg.replay_strategy, cfg.replay_k)  # validates the strategy
+    self.actor = Actor(env.action_size, tuple(cfg.hidden), cfg.max_u)
+    self.critic = Critic(tuple(cfg.hidden), cfg.max_u)
+    self.actor_tx = optax.adam(cfg.actor_lr)
+    self.critic_tx = optax.adam(cfg.critic_lr)
+    self.trace_count = 0  # times the epoch function was traced (a Python side effect)
+
+  def init(self, key) -> TrainingState:
+    k_a, k_c, key = jax.random.split(key, 3)
+    o = jnp.zeros((1, self.env.observation_size))
+    g = jnp.zeros((1, self.env.goal_size))
+    u = jnp.zeros((1, self.env.action_size))
+    actor_params = self.actor.init(k_a, o, g)
+    critic_params = self.critic.init(k_c, o, g, u)
+    return TrainingState(
+        actor_params=actor_params, critic_params=critic_params,
+        # copies: donated buffers must not alias
+        target_actor_params=jax.tree.map(jnp.copy, actor_params),
+        target_critic_params=jax.tree.map(jnp.copy, critic_params),
+        actor_opt=self.actor_tx.init(actor_params), critic_opt=self.critic_tx.init(critic_params),
+        norm_o=normalizer.init(self.env.observation_size),
+        norm_g=normalizer.init(self.env.goal_size),
+        replay=replay.init(self.capacity, self.T, self.env.observation_size,
+                           self.env.goal_size, self.env.action_size),
+        env_steps=jnp.zeros((), jnp.int32), grad_steps=jnp.zeros((), jnp.int32), key=key)
+
+  # One gradient step ---------------------------------------------------------------------
+
+  def _sample(self, key, episodes, n_valid, batch_size):
+    return her.sample(key, episodes, n_valid, batch_size, self.env.compute_reward,
+                      self.cfg.replay_strategy, self.cfg.replay_k)
+
+  def update(self, ts: TrainingState, key):
+    cfg = self.cfg
+    batch = self._sample(key, ts.replay.data, ts.replay.size, cfg.batch_size)
+    (c_loss, q), c_grads = jax.value_and_grad(losses.critic_loss, has_aux=True)(
+        ts.critic_params, ts.target_actor_params, ts.target_critic_params, self.actor,
+        self.critic, batch, ts.norm_o, ts.norm_g, self.gamma, cfg.norm_clip)
+    a_loss, a_grads = jax.value_and_grad(losses.actor_loss)(
+        ts.actor_params, ts.critic_params, self.actor, self.critic, batch, ts.norm_o,
+        ts.norm_g, cfg.norm_clip, cfg.action_l2, cfg.max_u)
+    c_upd, critic_opt = self.critic_tx.update(c_grads, ts.critic_opt, ts.critic_params)
+    a_upd, actor_opt = self.actor_tx.update(a_grads, ts.actor_opt, ts.actor_params)
+    ts = ts.replace(critic_params=optax.apply_updates(ts.critic_params, c_upd),
+                    actor_params=optax.apply_updates(ts.actor_params, a_upd),
+                    critic_opt=critic_opt, actor_opt=actor_opt, grad_steps=ts.grad_steps + 1)
+    return ts, {"critic_loss": c_loss, "actor_loss": a_loss, "q_mean": q.mean()}
+
+  # Cycle and epoch -------------------------------------------------------------------------
+
+  def cycle(self, ts: TrainingState):
+    """Collect num_envs episodes, store them, update the normalizer, n_batches gradient
+    steps, then the target networks."""
+    cfg = self.cfg
+    key, k_roll, k_norm, k_upd = jax.random.split(ts.key, 4)
+    episodes, stats = rollout(self.env, self.actor, ts.actor_params, ts.norm_o, ts.norm_g,
+                              k_roll, cfg.num_envs, ts.env_steps.astype(jnp.float32), True, cfg)
+    rep = replay.insert(ts.replay, episodes)
+    # as baselines: the normalizer sees relabelled transitions of the new episodes
+    fresh = self._sample(k_norm, episodes, cfg.num_envs, cfg.num_envs * self.T)
+    norm_o = normalizer.update(ts.norm_o, jnp.concatenate([fresh.o, fresh.o2]), cfg.norm_eps)
+    norm_g = normalizer.update(ts.norm_g, fresh.g, cfg.norm_eps)
+    ts = ts.replace(replay=rep, norm_o=norm_o, norm_g=norm_g, key=key,
+                    env_steps=ts.env_steps + cfg.num_envs * self.T)
+    ts, upd_metrics = jax.lax.scan(self.update, ts, jax.random.split(k_upd, cfg.n_batches))
+    mix = lambda t, m: jax.tree.map(lambda a, b: cfg.polyak * a + (1 - cfg.polyak) * b, t, m)
+    ts = ts.replace(target_actor_params=mix(ts.target_actor_params, ts.actor_params),
+                    target_critic_params=mix(ts.target_critic_params, ts.critic_params))
+    metrics = {k: v.mean() for k, v in upd_metrics.items()}
+    metrics["train_success"] = stats.success.mean()
+    metrics["train_return"] = stats.ret.mean()
+    return ts, metrics
+
+  def epoch(self, ts: TrainingState):
+    """n_cycles cycles, then a deterministic test rollout; metrics are epoch means."""
+    self.trace_count += 1
+    ts, cycle_metrics = jax.lax.scan(lambda s, _: self.cycle(s), ts, None,
+                                     length=self.cfg.n_cycles)
+    metrics = {k: v.mean() for k, v in cycle_metrics.items()}
+    key, k_test = jax.random.split(ts.key)
+    _, stats = rollout(self.env, self.actor, ts.actor_params, ts.norm_o, ts.norm_g, k_test,
+                       self.cfg.num_test_envs, ts.env_steps.astype(jnp.float32), False,
+                       self.cfg)
+    metrics["test_success"] = stats.success.mean()
+    metrics["test_return"] = stats.ret.mean()
+    return ts.replace(key=key), metrics
+
+  def jit_epoch(self):
+    return jax.jit(self.epoch, donate_argnums=0)

@@ -1,0 +1,208 @@
+"""DDPG + HER pieces: relabelling, replay, normalizer, targets, learning, and train.py."""
+
+import csv
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+from flax import struct
+
+from agents import her, losses, normalizer, replay
+from agents.config import AgentConfig
+from agents.training import DDPGHER
+from scripted import native_env
+
+T = 10
+
+
+def _episodes(n, T=T, obs_size=3, seed=0):
+  rng = np.random.default_rng(seed)
+  return replay.Episodes(
+      obs=jnp.asarray(rng.normal(size=(n, T + 1, obs_size)), jnp.float32),
+      ag=jnp.asarray(rng.uniform(-0.2, 0.2, size=(n, T + 1, 3)), jnp.float32),
+      g=jnp.asarray(rng.uniform(-0.2, 0.2, size=(n, 3)), jnp.float32),
+      u=jnp.asarray(rng.uniform(-1, 1, size=(n, T, 4)), jnp.float32))
+
+
+def test_her_future_goals_come_from_later_in_the_same_episode():
+  env = native_env("push")
+  eps = _episodes(6)
+  n = 20000
+  b = her.sample(jax.random.PRNGKey(0), eps, 6, n, env.compute_reward, "future", 4)
+  t, gt, rel = np.asarray(b.t), np.asarray(b.goal_t), np.asarray(b.relabelled)
+  assert (gt[rel] >= t[rel] + 1).all() and (gt[rel] <= T).all()
+  assert set(np.unique(gt[rel])) == set(range(1, T + 1))
+  assert abs(rel.mean() - (1 - 1 / 5)) < 0.015
+  # the relabelled goal is the achieved goal of the same episode at goal_t
+  ag = np.asarray(eps.ag)
+  matches = [any(np.allclose(g, ag[e, gi]) for e in range(6)) for g, gi in
+             zip(np.asarray(b.g)[rel][:200], gt[rel][:200])]
+  assert all(matches)
+  np.testing.assert_array_equal(b.r, env.compute_reward(b.ag2, b.g))
+  assert (np.asarray(b.r)[rel & (gt == t + 1)] == 0).all()  # the next achieved goal: success
+
+
+def test_her_final_and_none():
+  env = native_env("push")
+  eps = _episodes(3)
+  fin = her.sample(jax.random.PRNGKey(1), eps, 3, 2000, env.compute_reward, "final", 4)
+  assert (np.asarray(fin.goal_t)[np.asarray(fin.relabelled)] == T).all()
+  none = her.sample(jax.random.PRNGKey(1), eps, 3, 2000, env.compute_reward, "none", 4)
+  assert not np.asarray(none.relabelled).any()
+  with pytest.raises(ValueError, match="unknown HER strategy"):
+    her.sample(jax.random.PRNGKey(1), eps, 3, 10, env.compute_reward, "past", 4)
+
+
+def test_her_samples_only_filled_episodes():
+  env = native_env("push")
+  eps = _episodes(8)
+  b = her.sample(jax.random.PRNGKey(2), eps, 3, 5000, env.compute_reward, "none", 4)
+  o = np.asarray(b.o)
+  allowed = np.asarray(eps.obs)[:3].reshape(-1, 3)
+  assert all(np.isclose(allowed, row).all(1).any() for row in o[:300])
+
+
+def test_replay_ring_wraps_in_order():
+  state = replay.init(5, 2, 1, 3, 4)
+  for start in (0, 3, 6):  # episodes numbered start..start+2
+    ids = jnp.arange(start, start + 3, dtype=jnp.float32)
+    eps = replay.Episodes(obs=jnp.broadcast_to(ids[:, None, None], (3, 3, 1)),
+                          ag=jnp.zeros((3, 3, 3)), g=jnp.zeros((3, 3)), u=jnp.zeros((3, 2, 4)))
+    state = replay.insert(state, eps)
+  # 9 episodes into 5 slots: 0,1,2 -> slots 0-2; 3,4,5 -> slots 3,4,0; 6,7,8 -> slots 1-3
+  np.testing.assert_array_equal(np.asarray(state.data.obs[:, 0, 0]), [5, 6, 7, 8, 4])
+  assert int(state.size) == 5 and int(state.insert_at) == 4
+  with pytest.raises(ValueError, match="does not fit"):
+    replay.insert(replay.init(2, 2, 1, 3, 4), _episodes(3, T=2, obs_size=1))
+
+
+def test_normalizer_matches_numpy():
+  rng = np.random.default_rng(3)
+  a = rng.normal(3.0, 2.0, size=(500, 4)).astype(np.float32)
+  a[:, 3] = 1.5  # constant column: std floored at eps
+  b = rng.normal(-1.0, 0.5, size=(300, 4)).astype(np.float32)
+  b[:, 3] = 1.5
+  s = normalizer.update(normalizer.update(normalizer.init(4), a), b)
+  both = np.concatenate([a, b])
+  np.testing.assert_allclose(s.mean, both.mean(0), rtol=1e-4, atol=1e-4)
+  np.testing.assert_allclose(s.std[:3], both.std(0)[:3], rtol=1e-3)
+  assert float(s.std[3]) == pytest.approx(0.01)
+  x = normalizer.normalize(s, jnp.asarray([[1e6, -1e6, 3.0, 1.5]]))
+  assert float(x.max()) <= 5.0 and float(x.min()) >= -5.0
+  big = normalizer.update(normalizer.init(1), jnp.asarray([[1e6], [1e6]]))
+  assert float(big.mean[0]) == pytest.approx(200.0)  # raw values clipped to +-200
+
+
+def test_critic_target_is_clipped():
+  gamma = 1 - 1 / 60
+  y = losses.critic_target(jnp.array([0.0, -1.0, -1.0, 0.0]),
+                           jnp.array([5.0, -1e4, -30.0, -10.0]), gamma)
+  assert float(y.max()) <= 0.0 and float(y.min()) >= -1 / (1 - gamma) - 1e-4
+  assert float(y[0]) == 0.0 and float(y[1]) == pytest.approx(-60.0, rel=1e-5)
+  assert float(y[2]) == pytest.approx(-1 + gamma * -30.0, rel=1e-5)
+
+
+@struct.dataclass
+class _ProbeState:
+  obs: dict
+  reward: jax.Array
+  info: dict
+  steps: jax.Array
+
+
+class ProbeEnv:
+  """One-step episodes with a reward of -1 whatever happens: with gamma = 0.5 and
+  bootstrapping through the end, Q = -1 / (1 - 0.5) = -2 everywhere."""
+  observation_size, goal_size, action_size, episode_length = 2, 3, 4, 1
+
+  def compute_reward(self, ag, g):
+    return -jnp.ones(jnp.broadcast_shapes(ag.shape, g.shape)[:-1], jnp.float32)
+
+  def _state(self, key, steps):
+    obs = {"observation": jax.random.normal(key, (2,)), "achieved_goal": jnp.zeros(3),
+           "desired_goal": jax.random.normal(key, (3,)) * 0.1}
+    return _ProbeState(obs, jnp.float32(-1.0), {"is_success": jnp.zeros((), bool)}, steps)
+
+  def reset(self, key, progress=0.0):
+    return self._state(key, jnp.int32(0))
+
+  def step(self, state, action):
+    return self._state(jax.random.PRNGKey(0) + state.steps.astype(jnp.uint32), state.steps + 1)
+
+
+def test_probe_q_value_is_learned():
+  cfg = AgentConfig(num_envs=32, num_test_envs=4, n_cycles=25, n_batches=20, batch_size=64,
+                    buffer_size=2000, gamma=0.5, hidden=(32, 32), polyak=0.5)
+  agent = DDPGHER(ProbeEnv(), cfg)
+  ts = agent.init(jax.random.PRNGKey(0))
+  epoch = agent.jit_epoch()
+  for _ in range(4):
+    ts, m = epoch(ts)
+  assert float(m["q_mean"]) == pytest.approx(-2.0, abs=0.1)
+  assert float(m["critic_loss"]) < 0.01
+
+
+def test_agent_rejects_bad_sizes():
+  env = native_env("reach")
+  with pytest.raises(ValueError, match="larger than buffer_size"):
+    DDPGHER(env, AgentConfig(batch_size=512, buffer_size=100, num_envs=1))
+  with pytest.raises(ValueError, match="exceed the replay"):
+    DDPGHER(env, AgentConfig(num_envs=100, buffer_size=500, batch_size=10))
+
+
+# train.py end to end ---------------------------------------------------------------------------
+
+def _tiny_args(out, **kw):
+  import train
+  base = dict(env="reach", backend="native", num_envs=2, total_steps=200, n_cycles=1,
+              n_batches=2, batch_size=32, buffer_size=1000, num_test_envs=2, out=str(out),
+              checkpoint_every=1, seed=3)
+  base.update(kw)
+  return train.TrainArgs(**base)
+
+
+def _rows(run_dir):
+  with (run_dir / "metrics.csv").open() as f:
+    rows = list(csv.DictReader(f))
+  for r in rows:
+    r.pop("wall_time"), r.pop("steps_per_s")
+  return rows
+
+
+def test_train_writes_a_run_and_resume_equals_an_uninterrupted_run(tmp_path):
+  import train
+  full, cut = tmp_path / "full", tmp_path / "cut"
+  assert train.main(_tiny_args(full, total_steps=200)) == 0  # 2 epochs of 100 steps
+  for name in ("config.json", "metrics.csv"):
+    assert (full / name).exists()
+  assert (full / "checkpoints").is_dir() and any((full / "tb").iterdir())
+  assert train.main(_tiny_args(cut, total_steps=100)) == 0
+  assert len(_rows(cut)) == 1
+  assert train.main(_tiny_args(cut, total_steps=200, resume=True)) == 0
+  assert _rows(cut) == _rows(full) and len(_rows(full)) == 2
+  assert [int(r["env_steps"]) for r in _rows(full)] == [100, 200]
+
+
+def test_train_bad_arguments_give_one_line(tmp_path, capsys):
+  import train
+  assert train.main(_tiny_args(tmp_path / "a", env="wal")) == 2
+  assert train.main(_tiny_args(tmp_path / "b", batch_size=5000, buffer_size=1000)) == 2
+  assert train.main(_tiny_args(tmp_path / "nothing", resume=True)) == 2
+  err = capsys.readouterr().err.strip().splitlines()
+  assert len(err) == 3 and all(line.startswith("train.py: error:") for line in err)
+  assert "unknown env 'wal'" in err[0] and "larger than buffer_size" in err[1]
+  assert "not a run directory" in err[2]
+
+
+def test_epoch_is_traced_once_across_cycles_and_epochs():
+  env = native_env("reach")
+  agent = DDPGHER(env, AgentConfig(num_envs=2, num_test_envs=2, n_cycles=3, n_batches=2,
+                                   batch_size=16, buffer_size=500))
+  ts = agent.init(jax.random.PRNGKey(0))
+  epoch = agent.jit_epoch()
+  for _ in range(3):
+    ts, _ = epoch(ts)
+  assert agent.trace_count == 1
+  assert int(ts.env_steps) == 3 * 3 * 2 * env.episode_length
+  assert int(ts.grad_steps) == 3 * 3 * 2

@@ -1,0 +1,201 @@
+"""Train DDPG + HER on an env of the registry: collect -> store -> update, all jitted.
+
+  python train.py --env wall                       # defaults of the backend found
+  python train.py --env reach --total-steps 200000 --out runs/reach
+  python train.py --resume --out runs/reach        # continue a run
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+import signal
+import sys
+import time
+from pathlib import Path
+
+import tyro
+
+# Defaults per backend: (num_envs, n_cycles, n_batches, batch_size, buffer_size).
+BACKEND_DEFAULTS = {
+    "mjx": dict(num_envs=4096, n_cycles=10, n_batches=100, batch_size=8192,
+                buffer_size=10_000_000),
+    "native": dict(num_envs=32, n_cycles=10, n_batches=40, batch_size=256,
+                   buffer_size=1_000_000),
+}
+
+
+@dataclasses.dataclass
+class TrainArgs:
+  env: str = "wall"
+  """Env name (see mjx_envs.names())."""
+  backend: str = "auto"
+  """Physics backend: auto (mjx on a GPU, native on a CPU), mjx or native."""
+  num_envs: int | None = None
+  """Episodes collected in parallel per cycle (default per backend: mjx 4096, native 32)."""
+  total_steps: int = 100_000_000
+  """Exploration env steps to train for (rounded up to whole epochs)."""
+  seed: int = 0
+  """Seed of the networks, exploration and env sampling."""
+  batch_size: int | None = None
+  """Transitions per gradient step (default: mjx 8192, native 256)."""
+  n_batches: int | None = None
+  """Gradient steps per cycle (default: mjx 100, native 40)."""
+  n_cycles: int | None = None
+  """Cycles per epoch (default 10)."""
+  buffer_size: int | None = None
+  """Replay capacity in transitions (default: mjx 10M, native 1M)."""
+  replay_k: int = 4
+  """HER ratio k: a fraction 1 - 1/(1+k) of samples is relabelled."""
+  replay_strategy: str = "future"
+  """HER strategy: future | final | none."""
+  gamma: float | None = None
+  """Discount (default 1 - 1/T)."""
+  actor_lr: float = 1e-3
+  """Adam learning rate of the actor."""
+  critic_lr: float = 1e-3
+  """Adam learning rate of the critic."""
+  noise_eps: float = 0.2
+  """Std of the Gaussian exploration noise."""
+  noise_eps_range: tuple[float, float] | None = None
+  """Per-env noise std drawn from this range each cycle (overrides noise_eps)."""
+  random_eps: float = 0.3
+  """Probability of a uniform random action."""
+  num_test_envs: int | None = None
+  """Deterministic test episodes per epoch (default: min(num_envs, 1000))."""
+  out: str | None = None
+  """Run directory (default runs/ENV-sSEED)."""
+  resume: bool = False
+  """Continue the run in --out from its latest checkpoint."""
+  init_from: str | None = None
+  """Start from the weights and normalizer of another run directory's latest checkpoint."""
+  checkpoint_every: int = 5
+  """Checkpoint every this many epochs (and at the end, and on Ctrl-C)."""
+  native_threads: int = 0
+  """CPU threads of the native backend (0: all)."""
+
+
+class UsageError(Exception):
+  """A bad argument, reported as one line."""
+
+
+def resolve(args: TrainArgs, backend: str) -> dict:
+  """The settings actually used: explicit arguments, else the backend's defaults."""
+  cfg = {k: v for k, v in dataclasses.asdict(args).items()}
+  for k, v in BACKEND_DEFAULTS[backend].items():
+    if cfg[k] is None:
+      cfg[k] = v
+  if cfg["num_test_envs"] is None:
+    cfg["num_test_envs"] = min(cfg["num_envs"], 1000)
+  cfg["backend"] = backend
+  return cfg
+
+
+def main(args: TrainArgs) -> int:
+  try:
+    return run(args)
+  except UsageError as e:
+    print(f"train.py: error: {e}", file=sys.stderr)
+    return 2
+
+
+def run(args: TrainArgs) -> int:
+  import jax
+  import mjx_envs
+  from mjx_envs.backends import resolve_backend
+  from agents import checkpoint
+  from agents.config import AgentConfig
+  from agents.metrics_log import MetricsLog, progress_line
+  from agents.training import DDPGHER
+
+  if args.env not in mjx_envs.names():
+    raise UsageError(f"unknown env {args.env!r}; valid: {', '.join(mjx_envs.names())}")
+  try:
+    backend = resolve_backend(args.backend)
+  except ValueError as e:
+    raise UsageError(str(e)) from None
+  run_dir = Path(args.out or f"runs/{args.env}-s{args.seed}")
+  if args.resume:
+    if not (run_dir / "config.json").exists():
+      raise UsageError(f"--resume: {run_dir} is not a run directory (no config.json)")
+    saved = json.loads((run_dir / "config.json").read_text())
+    for k in ("env", "seed", "backend"):
+      if k == "backend" and args.backend == "auto":
+        continue
+      if saved[k] != getattr(args, k if k != "backend" else "backend"):
+        raise UsageError(f"--resume: run has {k}={saved[k]!r}, not {getattr(args, k)!r}")
+    cfg = saved
+    cfg["total_steps"] = args.total_steps
+    backend = cfg["backend"]
+  else:
+    cfg = resolve(args, backend)
+  if args.init_from and not (Path(args.init_from) / "checkpoints").exists():
+    raise UsageError(f"--init-from: no checkpoints in {args.init_from}")
+
+  agent_fields = {f.name for f in dataclasses.fields(AgentConfig)}
+  agent_cfg = AgentConfig(**{k: (tuple(v) if isinstance(v, list) else v)
+                             for k, v in cfg.items() if k in agent_fields})
+  env = mjx_envs.make(cfg["env"], backend=backend, native_threads=cfg["native_threads"])
+  try:
+    agent = DDPGHER(env, agent_cfg)
+  except ValueError as e:
+    raise UsageError(str(e)) from None
+
+  steps_per_epoch = agent_cfg.num_envs * env.episode_length * agent_cfg.n_cycles
+  n_epochs = max(1, math.ceil(cfg["total_steps"] / steps_per_epoch))
+  run_dir.mkdir(parents=True, exist_ok=True)
+  ts = agent.init(jax.random.PRNGKey(cfg["seed"]))
+  start_epoch, elapsed0 = 0, 0.0
+  log = MetricsLog(run_dir)
+  if args.resume:
+    start_epoch, ts = checkpoint.restore(run_dir, ts)
+    elapsed0 = log.truncate(start_epoch)
+  else:
+    if args.init_from:
+      _, src = checkpoint.restore(Path(args.init_from), ts)
+      ts = ts.replace(actor_params=src.actor_params, critic_params=src.critic_params,
+                      target_actor_params=src.target_actor_params,
+                      target_critic_params=src.target_critic_params,
+                      norm_o=src.norm_o, norm_g=src.norm_g)
+    (run_dir / "config.json").write_text(json.dumps(cfg, indent=1))
+    log.start()
+  mgr = checkpoint.manager(run_dir)
+
+  stop = {"asked": False}
+  def on_sigint(signum, frame):
+    if stop["asked"]:
+      raise KeyboardInterrupt
+    stop["asked"] = True
+    print("\ninterrupt: finishing this epoch, then checkpointing (Ctrl-C again to abort)",
+          file=sys.stderr)
+  previous = signal.signal(signal.SIGINT, on_sigint)
+
+  epoch_fn = agent.jit_epoch()
+  print(f"{cfg['env']} on {backend} ({jax.devices()[0].device_kind}): {n_epochs} epochs of "
+        f"{steps_per_epoch:,} env steps -> {run_dir}", file=sys.stderr)
+  t_start = time.perf_counter()
+  try:
+    epoch = start_epoch
+    while epoch < n_epochs and not stop["asked"]:
+      t0 = time.perf_counter()
+      ts, m = epoch_fn(ts)
+      m = {k: float(v) for k, v in jax.device_get(m).items()}
+      epoch += 1
+      dt = time.perf_counter() - t0
+      row = log.append(epoch, int(ts.env_steps), elapsed0 + time.perf_counter() - t_start, m,
+                       steps_per_epoch / dt)
+      print(progress_line(row, n_epochs, n_epochs * steps_per_epoch), file=sys.stderr)
+      if epoch % cfg["checkpoint_every"] == 0 or epoch == n_epochs:
+        checkpoint.save(mgr, epoch, ts)
+    if stop["asked"] and mgr.latest_step() != epoch:
+      checkpoint.save(mgr, epoch, ts)
+      print(f"checkpointed epoch {epoch} in {run_dir}; continue with --resume", file=sys.stderr)
+  finally:
+    signal.signal(signal.SIGINT, previous)
+    log.close()
+  return 0
+
+
+if __name__ == "__main__":
+  sys.exit(main(tyro.cli(TrainArgs)))
