@@ -19,7 +19,7 @@ import tyro
 
 # Defaults per backend: (num_envs, n_cycles, n_batches, batch_size, buffer_size).
 BACKEND_DEFAULTS = {
-    "mjx": dict(num_envs=4096, n_cycles=10, n_batches=100, batch_size=8192,
+    "mjx": dict(num_envs=2048, n_cycles=10, n_batches=200, batch_size=8192,
                 buffer_size=10_000_000),
     "native": dict(num_envs=32, n_cycles=10, n_batches=40, batch_size=256,
                    buffer_size=1_000_000),
@@ -33,7 +33,7 @@ class TrainArgs:
   backend: str = "auto"
   """Physics backend: auto (mjx on a GPU, native on a CPU), mjx or native."""
   num_envs: int | None = None
-  """Episodes collected in parallel per cycle (default per backend: mjx 4096, native 32)."""
+  """Episodes collected in parallel per cycle (default per backend: mjx 2048, native 32)."""
   total_steps: int = 100_000_000
   """Exploration env steps to train for (rounded up to whole epochs)."""
   seed: int = 0
@@ -41,7 +41,7 @@ class TrainArgs:
   batch_size: int | None = None
   """Transitions per gradient step (default: mjx 8192, native 256)."""
   n_batches: int | None = None
-  """Gradient steps per cycle (default: mjx 100, native 40)."""
+  """Gradient steps per cycle (default: mjx 200, native 40)."""
   n_cycles: int | None = None
   """Cycles per epoch (default 10)."""
   buffer_size: int | None = None

@@ -32,8 +32,10 @@ class Args:
   """auto | mjx | native."""
   batch: tuple[int, ...] = (64, 256)
   """Numbers of envs stepped at once (one row each)."""
-  seconds: float = 10.0
+  seconds: float = 5.0
   """Approximate measuring time per batch size (after compile and warm-up)."""
+  steps: int | None = None
+  """Env steps per measured rollout (default: one episode); shorter for MJX on a CPU."""
   native_threads: int = 0
   """Threads of the native backend (0: all CPUs)."""
   json: bool = False
@@ -63,14 +65,15 @@ def rollout_fn(env):
       state = jax.vmap(env.step)(state, a)
       return state, state.reward.sum()
 
-    state, rewards = jax.lax.scan(body, state, jax.random.split(k_act, env.episode_length))
+    state, rewards = jax.lax.scan(body, state, jax.random.split(k_act, rollout.steps))
     return rewards.sum() + state.obs["achieved_goal"].sum()
   return rollout
 
 
-def measure(env, batch: int, seconds: float) -> dict:
+def measure(env, batch: int, seconds: float, steps: int | None = None) -> dict:
   fn = rollout_fn(env)
   fn.batch = batch
+  fn.steps = steps or env.episode_length
   key = jax.random.PRNGKey(0)
   t0 = time.perf_counter()
   compiled = jax.jit(fn).lower(key).compile()
@@ -89,7 +92,7 @@ def measure(env, batch: int, seconds: float) -> dict:
   return {
       "env": env.name, "backend": env.backend, "device": device.device_kind, "batch": batch,
       "compile_s": round(compile_s, 2),
-      "env_steps_per_s": round(episodes * batch * env.episode_length / elapsed, 1),
+      "env_steps_per_s": round(episodes * batch * fn.steps / elapsed, 1),
       "peak_memory_bytes": stats.get("peak_bytes_in_use"),
       "overrides": measure.overrides,
   }
@@ -102,7 +105,7 @@ def main(args: Args) -> None:
   measure.overrides = overrides
   rows = []
   for b in args.batch:
-    rows.append(measure(env, b, args.seconds))
+    rows.append(measure(env, b, args.seconds, args.steps))
     if not args.json:
       print(f"  measured batch {b}: {rows[-1]['env_steps_per_s']:,.0f} env steps/s",
             file=sys.stderr)

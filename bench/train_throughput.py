@@ -1,0 +1,129 @@
+"""Throughput of the training loop, phase by phase, for one env and training settings.
+
+  python bench/train_throughput.py --env push --backend native --num-envs 32 --batch-size 256
+  python bench/train_throughput.py --env wall --backend mjx --num-envs 2048 --batch-size 8192 --json
+
+Each phase is its own jitted program, timed after a warm-up over about --seconds:
+physics (vmapped env steps with random actions), collect (exploration rollout: physics +
+policy), replay (insert + normalizer update + HER sampling of one cycle's batches),
+update (n_batches gradient steps) and the whole cycle (end to end).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import sys
+import time
+from pathlib import Path
+
+import jax
+import jax.numpy as jnp
+import tyro
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+import mjx_envs  # noqa: E402
+from agents import normalizer, replay  # noqa: E402
+from agents.config import AgentConfig  # noqa: E402
+from agents.rollout import rollout  # noqa: E402
+from agents.training import DDPGHER  # noqa: E402
+from env_throughput import rollout_fn  # noqa: E402
+
+
+@dataclasses.dataclass
+class Args:
+  env: str = "push"
+  """Registered env name."""
+  backend: str = "auto"
+  """auto | mjx | native."""
+  num_envs: int = 64
+  """Episodes collected per cycle."""
+  batch_size: int = 256
+  """Transitions per gradient step."""
+  n_batches: int = 40
+  """Gradient steps per cycle."""
+  buffer_size: int = 1_000_000
+  """Replay capacity in transitions."""
+  seconds: float = 5.0
+  """Approximate measuring time per phase."""
+  json: bool = False
+  """Print one JSON object instead of a table."""
+
+
+def timed(fn, *args, seconds: float):
+  """(compile s, seconds per call) of jit(fn)(*args), after one warm-up call."""
+  t0 = time.perf_counter()
+  compiled = jax.jit(fn).lower(*args).compile()
+  compile_s = time.perf_counter() - t0
+  jax.block_until_ready(compiled(*args))
+  n, t0 = 0, time.perf_counter()
+  while True:
+    jax.block_until_ready(compiled(*args))
+    n += 1
+    if time.perf_counter() - t0 >= seconds:
+      break
+  return compile_s, (time.perf_counter() - t0) / n
+
+
+def main(args: Args) -> dict:
+  env = mjx_envs.make(args.env, backend=args.backend)
+  cfg = AgentConfig(num_envs=args.num_envs, num_test_envs=1, n_batches=args.n_batches,
+                    batch_size=args.batch_size, buffer_size=args.buffer_size)
+  agent = DDPGHER(env, cfg)
+  ts = agent.init(jax.random.PRNGKey(0))
+  T = env.episode_length
+  steps_per_cycle = args.num_envs * T
+
+  physics = rollout_fn(env)
+  physics.batch, physics.steps = args.num_envs, T
+  _, t_physics = timed(physics, jax.random.PRNGKey(1), seconds=args.seconds)
+
+  def collect(ts):
+    return rollout(env, agent.actor, ts.actor_params, ts.norm_o, ts.norm_g, ts.key,
+                   args.num_envs, 0.0, True, cfg)
+  _, t_collect = timed(collect, ts, seconds=args.seconds)
+  episodes, _ = jax.jit(collect)(ts)
+
+  def store_and_sample(ts, episodes):
+    rep = replay.insert(ts.replay, episodes)
+    fresh = agent._sample(ts.key, episodes, args.num_envs, args.num_envs * T)
+    norm_o = normalizer.update(ts.norm_o, fresh.o)
+    keys = jax.random.split(ts.key, args.n_batches)
+    batches = jax.vmap(lambda k: agent._sample(k, rep.data, rep.size, args.batch_size))(keys)
+    return rep.size, norm_o.mean.sum(), batches.r.sum()
+  _, t_replay = timed(store_and_sample, ts, episodes, seconds=args.seconds)
+
+  ts = ts.replace(replay=replay.insert(ts.replay, episodes))
+  def updates(ts):
+    ts, m = jax.lax.scan(agent.update, ts, jax.random.split(ts.key, args.n_batches))
+    return ts.critic_params, m["critic_loss"].mean()
+  _, t_update = timed(updates, ts, seconds=args.seconds)
+
+  compile_s, t_cycle = timed(lambda ts: agent.cycle(ts)[1], ts, seconds=args.seconds)
+  stats = jax.devices()[0].memory_stats() or {}
+  t_policy = max(t_collect - t_physics, 0.0)
+  phases = {"physics": t_physics, "policy": t_policy, "replay": t_replay, "update": t_update}
+  total = sum(phases.values())
+  result = {
+      "env": args.env, "backend": env.backend, "device": jax.devices()[0].device_kind,
+      "num_envs": args.num_envs, "batch_size": args.batch_size, "n_batches": args.n_batches,
+      "compile_s": round(compile_s, 2),
+      "physics_env_steps_per_s": round(steps_per_cycle / t_physics, 1),
+      "collect_env_steps_per_s": round(steps_per_cycle / t_collect, 1),
+      "grad_steps_per_s": round(args.n_batches / t_update, 1),
+      "samples_per_s": round(args.n_batches * args.batch_size / t_update, 1),
+      "end_to_end_env_steps_per_s": round(steps_per_cycle / t_cycle, 1),
+      "peak_memory_bytes": stats.get("peak_bytes_in_use"),
+      "share": {k: round(v / total, 3) for k, v in phases.items()},
+  }
+  if args.json:
+    print(json.dumps(result))
+  else:
+    for k, v in result.items():
+      print(f"{k:<28} {v}")
+  return result
+
+
+if __name__ == "__main__":
+  main(tyro.cli(Args))
