@@ -19,10 +19,10 @@ import tyro
 
 # Defaults per backend: (num_envs, n_cycles, n_batches, batch_size, buffer_size).
 BACKEND_DEFAULTS = {
-    "mjx": dict(num_envs=2048, n_cycles=10, n_batches=200, batch_size=8192,
-                buffer_size=10_000_000),
+    "mjx": dict(num_envs=1024, n_cycles=10, n_batches=200, batch_size=8192,
+                buffer_size=10_000_000, target_update_every=10),
     "native": dict(num_envs=32, n_cycles=10, n_batches=40, batch_size=256,
-                   buffer_size=1_000_000),
+                   buffer_size=1_000_000, target_update_every=0),
 }
 
 
@@ -33,7 +33,7 @@ class TrainArgs:
   backend: str = "auto"
   """Physics backend: auto (mjx on a GPU, native on a CPU), mjx or native."""
   num_envs: int | None = None
-  """Episodes collected in parallel per cycle (default per backend: mjx 2048, native 32)."""
+  """Episodes collected in parallel per cycle (default per backend: mjx 1024, native 32)."""
   total_steps: int = 100_000_000
   """Exploration env steps to train for (rounded up to whole epochs)."""
   seed: int = 0
@@ -60,6 +60,9 @@ class TrainArgs:
   """Std of the Gaussian exploration noise."""
   noise_eps_range: tuple[float, float] | None = None
   """Per-env noise std drawn from this range each cycle (overrides noise_eps)."""
+  target_update_every: int | None = None
+  """Target-network update every N gradient steps, 0 for once per cycle (default: mjx 10,
+  native 0)."""
   random_eps: float = 0.3
   """Probability of a uniform random action."""
   num_test_envs: int | None = None
@@ -171,9 +174,14 @@ def run(args: TrainArgs) -> int:
           file=sys.stderr)
   previous = signal.signal(signal.SIGINT, on_sigint)
 
-  epoch_fn = agent.jit_epoch()
   print(f"{cfg['env']} on {backend} ({jax.devices()[0].device_kind}): {n_epochs} epochs of "
         f"{steps_per_epoch:,} env steps -> {run_dir}", file=sys.stderr)
+  t0 = time.perf_counter()
+  epoch_fn = agent.jit_epoch().lower(ts).compile()
+  compile_s = time.perf_counter() - t0
+  print(f"compiled the epoch program in {compile_s:.1f} s", file=sys.stderr)
+  with (run_dir / "compile_times.csv").open("a") as f:
+    f.write(f"{start_epoch},{compile_s:.2f}\n")
   t_start = time.perf_counter()
   try:
     epoch = start_epoch

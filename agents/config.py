@@ -28,7 +28,11 @@ class AgentConfig:
   actor_lr: float = 1e-3
   critic_lr: float = 1e-3
   polyak: float = 0.95
-  """target <- polyak * target + (1 - polyak) * main, once per cycle."""
+  """target <- polyak * target + (1 - polyak) * main."""
+  target_update_every: int = 0
+  """Update the targets every this many gradient steps; 0: once per cycle, after its
+  n_batches steps (baselines). Large cycles need it: the critic's bootstrap advances one
+  target update at a time."""
   action_l2: float = 1.0
   """Penalty on (pi / max_u)^2 in the actor loss."""
   hidden: tuple[int, ...] = (256, 256, 256)

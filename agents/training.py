@@ -40,6 +40,8 @@ class DDPGHER:
     if cfg.num_envs > self.capacity:
       raise ValueError(f"num_envs={cfg.num_envs} episodes per cycle exceed the replay "
                        f"({cfg.buffer_size} transitions = {self.capacity} episodes)")
+    if cfg.target_update_every < 0:
+      raise ValueError(f"target_update_every must be >= 0, got {cfg.target_update_every}")
     if cfg.batch_size > cfg.buffer_size:
       raise ValueError(f"batch_size={cfg.batch_size} is larger than buffer_size={cfg.buffer_size}")
     her.relabel_probability(cfg.replay_strategy, cfg.replay_k)  # validates the strategy
@@ -90,6 +92,12 @@ class DDPGHER:
                     critic_opt=critic_opt, actor_opt=actor_opt, grad_steps=ts.grad_steps + 1)
     return ts, {"critic_loss": c_loss, "actor_loss": a_loss, "q_mean": q.mean()}
 
+  def update_targets(self, ts: TrainingState) -> TrainingState:
+    p = self.cfg.polyak
+    mix = lambda t, m: jax.tree.map(lambda a, b: p * a + (1 - p) * b, t, m)
+    return ts.replace(target_actor_params=mix(ts.target_actor_params, ts.actor_params),
+                      target_critic_params=mix(ts.target_critic_params, ts.critic_params))
+
   # Cycle and epoch -------------------------------------------------------------------------
 
   def cycle(self, ts: TrainingState):
@@ -106,10 +114,16 @@ class DDPGHER:
     norm_g = normalizer.update(ts.norm_g, fresh.g, cfg.norm_eps)
     ts = ts.replace(replay=rep, norm_o=norm_o, norm_g=norm_g, key=key,
                     env_steps=ts.env_steps + cfg.num_envs * self.T)
-    ts, upd_metrics = jax.lax.scan(self.update, ts, jax.random.split(k_upd, cfg.n_batches))
-    mix = lambda t, m: jax.tree.map(lambda a, b: cfg.polyak * a + (1 - cfg.polyak) * b, t, m)
-    ts = ts.replace(target_actor_params=mix(ts.target_actor_params, ts.actor_params),
-                    target_critic_params=mix(ts.target_critic_params, ts.critic_params))
+    every = cfg.target_update_every
+    if every == 0:
+      ts, upd_metrics = jax.lax.scan(self.update, ts, jax.random.split(k_upd, cfg.n_batches))
+      ts = self.update_targets(ts)
+    else:
+      def step(ts, key):
+        ts, m = self.update(ts, key)
+        ts = jax.lax.cond(ts.grad_steps % every == 0, self.update_targets, lambda s: s, ts)
+        return ts, m
+      ts, upd_metrics = jax.lax.scan(step, ts, jax.random.split(k_upd, cfg.n_batches))
     metrics = {k: v.mean() for k, v in upd_metrics.items()}
     metrics["train_success"] = stats.success.mean()
     metrics["train_return"] = stats.ret.mean()

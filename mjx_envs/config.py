@@ -78,6 +78,9 @@ class TaskConfig:
   damping ratio keeps the elastic energy of a press, which is what lets a punch launch it."""
   box_solimp: tuple[float, float, float, float, float] = (0.8, 0.95, 0.02, 0.5, 2.0)
   """solimp of every contact of the box."""
+  finger_solref: tuple[float, float] | None = (0.01, 1.0)
+  """solref of the finger-box contacts (None: box_solref). The same stiffness as the box's
+  contacts with more damping, so that a squeezed box does not spring the fingers open."""
   box_friction: float = 1.0
   """Sliding friction of the box on the table and barrier."""
   table_friction: float | None = None

@@ -70,6 +70,8 @@ def _apply_config(m: mujoco.MjModel, cfg: TaskConfig) -> None:
     m.pair_solimp[i] = cfg.box_solimp
     if name in ("box_l_finger", "box_r_finger"):
       m.pair_friction[i, :3] = cfg.finger_friction
+      if cfg.finger_solref is not None:
+        m.pair_solref[i] = cfg.finger_solref
     else:
       friction = cfg.box_friction
       if name.startswith("box_table") and cfg.table_friction is not None:

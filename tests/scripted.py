@@ -56,3 +56,21 @@ def box_positions(states):
 
 def grip_positions(states):
   return np.array([np.asarray(s.obs["observation"][:3]) for s in states])
+
+
+def run_script_fingers(env, state, plan):
+  """plan: list of (target, finger action); one env step each. Returns the states."""
+  _, step = _jitted(env)
+  states = [state]
+  for target, finger in plan:
+    grip = np.asarray(state.obs["observation"][:3])
+    state = step(state, jnp.asarray(goto_action(grip, target, finger)))
+    states.append(state)
+  return states
+
+
+def episode_records(states):
+  """(flags (T,) each, box positions (T + 1, 3), rewards (T,)) of a list of states."""
+  after = states[1:]
+  flags = {k: np.array([bool(s.info[k]) for s in after]) for k in after[0].info}
+  return flags, box_positions(states), np.array([float(s.reward) for s in after])

@@ -206,3 +206,22 @@ def test_epoch_is_traced_once_across_cycles_and_epochs():
   assert agent.trace_count == 1
   assert int(ts.env_steps) == 3 * 3 * 2 * env.episode_length
   assert int(ts.grad_steps) == 3 * 3 * 2
+
+
+def test_target_networks_follow_by_polyak_at_the_chosen_rate():
+  env = native_env("reach")
+  base = dict(num_envs=2, num_test_envs=2, n_cycles=1, n_batches=4, batch_size=16,
+              buffer_size=500, polyak=0.5)
+  dist = {}
+  for every in (0, 1):
+    agent = DDPGHER(env, AgentConfig(**base, target_update_every=every))
+    ts = agent.init(jax.random.PRNGKey(0))
+    start = ts.target_critic_params
+    ts, _ = jax.jit(agent.cycle)(ts)
+    moved = jax.tree.map(lambda a, b: jnp.abs(a - b).sum(), ts.target_critic_params, start)
+    dist[every] = float(sum(jax.tree.leaves(moved)))
+    gap = jax.tree.map(lambda a, b: jnp.abs(a - b).sum(), ts.target_critic_params,
+                       ts.critic_params)
+    assert float(sum(jax.tree.leaves(gap))) > 0  # a lagging copy, not the network itself
+  # four updates of weight 0.5 pull the targets closer to the moving critic than one
+  assert dist[1] > dist[0] > 0

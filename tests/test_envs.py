@@ -201,7 +201,9 @@ def test_softness_is_in_the_scene():
   box_pairs = [i for i in range(m.npair) if m.pair(i).name.startswith("box_")]
   assert box_pairs
   for i in box_pairs:
-    assert tuple(m.pair_solref[i]) == pytest.approx(env.config.box_solref)
+    finger = m.pair(i).name in ("box_l_finger", "box_r_finger")
+    want = env.config.finger_solref if finger else env.config.box_solref
+    assert tuple(m.pair_solref[i]) == pytest.approx(want)
     assert tuple(m.pair_solimp[i]) == pytest.approx(env.config.box_solimp)
   other = native_env("wall", box_solref=(0.05, 0.5))
   i = other.mj_model.pair("box_table").id

@@ -46,7 +46,7 @@
            castshadow="false"/>
     <geom name="floor" type="plane" size="2 2 0.05" pos="0.2 0 0" class="collide" group="1"
           rgba="0.2 0.2 0.2 1"/>
-    <camera name="side" pos="0.25 -1.25 0.85" xyaxes="1 0 0 0 0.45 0.9" fovy="45"/>
+    <camera name="side" pos="0.25 -1.0 1.256" xyaxes="1 0 0 0 0.643 0.766" fovy="45"/>
     <camera name="top" pos="0.25 0 1.6" xyaxes="1 0 0 0 1 0" fovy="45"/>
     <site name="target" pos="0.4 0 0.425" size="0.025" rgba="1 0 0 0.6" type="sphere"/>
 

@@ -1,0 +1,193 @@
+"""Evaluate a trained run: jitted sweeps, behaviour table, the paper's figures and videos.
+
+  python eval.py RUN_DIR [--episodes 500000] [--record-steps 20000] [--render 8] [--out DIR]
+  python eval.py compare RUN_DIR [RUN_DIR ...] [--out DIR]
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import os
+import sys
+import time
+from pathlib import Path
+
+import tyro
+
+# Offscreen rendering: MuJoCo picks its GL back end when it is first imported.
+os.environ.setdefault("MUJOCO_GL", "egl")
+
+
+@dataclasses.dataclass
+class EvalArgs:
+  run_dir: tyro.conf.Positional[str]
+  """Run directory written by train.py."""
+  episodes: int = 500_000
+  """Test episodes of the deterministic policy."""
+  record_steps: int = 20_000
+  """Keep step-by-step records of this many of them (the first ones)."""
+  render: int = 0
+  """Write this many recorded episodes as GIF videos (needs offscreen GL)."""
+  out: str | None = None
+  """Output directory (default RUN_DIR/eval)."""
+  chunk: int | None = None
+  """Episodes per jitted chunk (default: 8192 on mjx, 512 on native)."""
+  backend: str = "auto"
+  """Physics backend of the sweep: auto | mjx | native."""
+  seed: int = 12345
+  """Seed of the test episodes."""
+
+
+@dataclasses.dataclass
+class CompareArgs:
+  run_dirs: tyro.conf.Positional[tuple[str, ...]]
+  """Run directories (each with metrics.csv, and optionally eval/episodes.parquet)."""
+  out: str = "compare"
+  """Output directory."""
+  column: str = "test_return"
+  """metrics.csv column of the training curves."""
+
+
+class EvalError(Exception):
+  """A problem with the inputs, reported as one line."""
+
+
+def load_run(run_dir: Path, backend: str):
+  """(env, agent, training state) of a run's latest checkpoint."""
+  import dataclasses as dc
+  import jax
+  import mjx_envs
+  from agents import checkpoint
+  from agents.config import AgentConfig
+  from agents.training import DDPGHER
+
+  if not run_dir.is_dir():
+    raise EvalError(f"{run_dir} is not a directory")
+  cfg_path = run_dir / "config.json"
+  if not cfg_path.exists():
+    raise EvalError(f"{run_dir} is not a run directory (no config.json)")
+  try:
+    cfg = json.loads(cfg_path.read_text())
+    env_name = cfg["env"]
+  except (json.JSONDecodeError, KeyError) as e:
+    raise EvalError(f"{cfg_path} is unreadable ({e})") from None
+  if checkpoint.latest_epoch(run_dir) is None:
+    raise EvalError(f"{run_dir} has no checkpoint (train longer, or check --out)")
+  fields = {f.name for f in dc.fields(AgentConfig)}
+  agent_cfg = AgentConfig(**{k: (tuple(v) if isinstance(v, list) else v)
+                             for k, v in cfg.items() if k in fields})
+  env = mjx_envs.make(env_name, backend=backend)
+  agent = DDPGHER(env, agent_cfg)
+  try:
+    epoch, ts = checkpoint.restore(run_dir, agent.init(jax.random.PRNGKey(0)))
+  except Exception as e:  # orbax reports a damaged checkpoint in many ways
+    raise EvalError(f"cannot restore the checkpoint of {run_dir}: {type(e).__name__}: {e}") \
+        from None
+  return env, agent, ts, epoch
+
+
+def pick_panel_episodes(records: dict, table: dict, n_records: int):
+  """One recorded episode of each (strategy, success) kind, successes first."""
+  import numpy as np
+  picks = []
+  for ok in (True, False):
+    for name in ("grab", "punch", "push", "none"):
+      idx = np.flatnonzero((table["strategy"][:n_records] == name) &
+                           (table["success"][:n_records].astype(bool) == ok))
+      if idx.size:
+        picks.append((int(idx[0]), f"{name}, {'success' if ok else 'miss'} (ep {idx[0]})"))
+  return picks[:6]
+
+
+def evaluate(args: EvalArgs) -> int:
+  import jax
+  import numpy as np
+  from evaluation import figures, sweep, tables
+
+  run_dir = Path(args.run_dir)
+  if args.episodes < 1:
+    raise EvalError("--episodes must be at least 1")
+  env, agent, ts, epoch = load_run(run_dir, args.backend)
+  out = Path(args.out) if args.out else run_dir / "eval"
+  (out / "figures").mkdir(parents=True, exist_ok=True)
+  chunk = args.chunk or (8192 if env.backend == "mjx" else 512)
+  record = min(args.record_steps, args.episodes)
+  print(f"eval {env.name} (epoch {epoch}) on {env.backend}: {args.episodes:,} episodes in "
+        f"chunks of {min(chunk, args.episodes)} -> {out}", file=sys.stderr)
+  t0 = time.perf_counter()
+
+  def progress(done, total):
+    rate = done / max(time.perf_counter() - t0, 1e-9)
+    print(f"\r  {done:,}/{total:,} episodes  {rate:,.0f} episodes/s  "
+          f"ETA {(total - done) / max(rate, 1e-9):.0f} s", end="", file=sys.stderr)
+
+  cols, records = sweep.sweep(env, agent.actor, ts.actor_params, ts.norm_o, ts.norm_g,
+                              args.episodes, chunk, jax.random.PRNGKey(args.seed), record,
+                              agent.cfg.norm_clip, progress)
+  print(file=sys.stderr)
+  tables.write_parquet(cols, out / "episodes.parquet")
+  table = tables.read_parquet(out / "episodes.parquet")
+  rows = tables.write_summary(table, out / "summary.csv")
+  if records is not None:
+    np.savez_compressed(out / "steps.npz", **records)
+  figures.return_vs_distance(table, out / "figures" / "return_vs_distance.png")
+  figures.attempts_vs_steps_left(table, out / "figures" / "attempts_vs_steps_left.png")
+  figures.success_density({env.name: table}, out / "figures" / "success_density.png")
+  if records is not None:
+    picks = pick_panel_episodes(records, table, len(records["action"]))
+    figures.episode_panels(records, picks, env.dt, out / "figures" / "episodes.png")
+  if args.render:
+    render_videos(env.name, records, args.render, out / "videos", env.dt)
+  for r in rows:
+    print(f"  {r['strategy']:<6} {r['episodes']:>8} episodes  share {r['share']:.3f}  "
+          f"success {r['success_rate']:.3f}  return {r['mean_return']:.1f}", file=sys.stderr)
+  return 0
+
+
+def render_videos(env_name: str, records, n: int, out: Path, dt: float) -> None:
+  import mjx_envs
+  from evaluation import video
+  if records is None:
+    raise EvalError("--render needs recorded episodes (--record-steps > 0)")
+  native = mjx_envs.make(env_name, backend="native")
+  try:
+    renderer = video.make_renderer(native.mj_model)
+  except video.NoGLError as e:
+    raise EvalError(str(e)) from None
+  out.mkdir(parents=True, exist_ok=True)
+  for i in range(min(n, len(records["action"]))):
+    frames = video.replay_frames(native, records["box_pos"][i, 0, :2],
+                                 records["desired_goal"][i], records["action"][i], renderer)
+    video.write_gif(frames, out / f"episode_{i:03d}.gif", dt)
+
+
+def compare(args: CompareArgs) -> int:
+  from evaluation import figures, tables
+  runs = [Path(r) for r in args.run_dirs]
+  for r in runs:
+    if not (r / "metrics.csv").exists():
+      raise EvalError(f"{r} has no metrics.csv")
+  out = Path(args.out)
+  out.mkdir(parents=True, exist_ok=True)
+  figures.training_curves(runs, out / "training_curves.png", args.column)
+  evals = {r.name: tables.read_parquet(r / "eval" / "episodes.parquet") for r in runs
+           if (r / "eval" / "episodes.parquet").exists()}
+  if evals:
+    figures.success_density(evals, out / "success_density.png")
+  print(f"wrote {out}", file=sys.stderr)
+  return 0
+
+
+def main(argv: list[str]) -> int:
+  try:
+    if argv[:1] == ["compare"]:
+      return compare(tyro.cli(CompareArgs, args=argv[1:]))
+    return evaluate(tyro.cli(EvalArgs, args=argv))
+  except EvalError as e:
+    print(f"eval.py: error: {e}", file=sys.stderr)
+    return 2
+
+
+if __name__ == "__main__":
+  sys.exit(main(sys.argv[1:]))

@@ -1,0 +1,1 @@
+"""Evaluation sweeps, behaviour analysis, figures and videos of trained policies."""

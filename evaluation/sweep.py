@@ -1,0 +1,78 @@
+"""Jitted, vmapped evaluation chunks of the deterministic policy."""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from agents import normalizer
+from evaluation.behaviour import episode_summary
+
+FLAG_NAMES = ("is_success", "grasped", "touching", "box_on_table", "box_airborne",
+              "crossed_barrier", "in_ditch")
+
+
+def make_chunk_fn(env, actor, chunk: int, norm_clip: float = 5.0, record: bool = False):
+  """fn(actor_params, norm_o, norm_g, key) -> (per-episode columns, per-step records or None)
+  for `chunk` episodes."""
+  origin = jnp.asarray(env.scene.init_grip_pos, jnp.float32)
+  rest_z = float(env.scene.box_rest_z)
+
+  def run(actor_params, norm_o, norm_g, key):
+    state = jax.vmap(env.reset)(jax.random.split(key, chunk))
+
+    def body(state, _):
+      o = normalizer.normalize(norm_o, state.obs["observation"], norm_clip)
+      g = normalizer.normalize(norm_g, state.obs["desired_goal"], norm_clip)
+      u = actor.apply(actor_params, o, g)
+      nxt = jax.vmap(env.step)(state, u)
+      flags = {k: nxt.info[k] for k in FLAG_NAMES}
+      out = (flags, nxt.obs["achieved_goal"], nxt.reward)
+      if record:
+        out = out + (state.obs["observation"], u)
+      return nxt, out
+
+    final, outs = jax.lax.scan(body, state, None, length=env.episode_length)
+    flags, ag, reward = (jax.tree.map(lambda x: x.swapaxes(0, 1), v) for v in outs[:3])
+    box_pos = jnp.concatenate([state.obs["achieved_goal"][:, None], ag], 1)
+    cols = jax.vmap(lambda f, b, r: episode_summary(f, b, r, rest_z))(flags, box_pos, reward)
+    goal = state.obs["desired_goal"]
+    cols.update(target_x=goal[:, 0] - origin[0], target_y=goal[:, 1] - origin[1],
+                target_distance=jnp.linalg.norm(goal[:, :2] - origin[:2], axis=-1),
+                box_x0=box_pos[:, 0, 0] - origin[0], box_y0=box_pos[:, 0, 1] - origin[1])
+    records = None
+    if record:
+      obs = jnp.concatenate([outs[3], final.obs["observation"][None]], 0).swapaxes(0, 1)
+      records = {"observation": obs, "action": outs[4].swapaxes(0, 1), "box_pos": box_pos,
+                 "desired_goal": goal, **flags}
+    return cols, records
+
+  return run
+
+
+def sweep(env, actor, params, norm_o, norm_g, episodes: int, chunk: int, key, record_steps: int,
+          norm_clip: float = 5.0, progress=None):
+  """Columns of `episodes` episodes (numpy), and per-step records of the first record_steps."""
+  chunk = max(1, min(chunk, episodes))
+  run = jax.jit(make_chunk_fn(env, actor, chunk, norm_clip, record=False))
+  run_rec = jax.jit(make_chunk_fn(env, actor, chunk, norm_clip, record=True)) \
+      if record_steps > 0 else None
+  cols, recs, done, i = [], [], 0, 0
+  while done < episodes:
+    key, sub = jax.random.split(key)
+    fn = run_rec if (run_rec is not None and done < record_steps) else run
+    c, r = jax.device_get(fn(params, norm_o, norm_g, sub))
+    take = min(chunk, episodes - done)
+    cols.append({k: np.asarray(v)[:take] for k, v in c.items()})
+    if r is not None:
+      keep = min(take, record_steps - done)
+      recs.append({k: np.asarray(v)[:keep] for k, v in r.items()})
+    done += take
+    i += 1
+    if progress is not None:
+      progress(done, episodes)
+  columns = {k: np.concatenate([c[k] for c in cols]) for k in cols[0]}
+  columns["episode"] = np.arange(episodes)
+  records = {k: np.concatenate([r[k] for r in recs]) for k in recs[0]} if recs else None
+  return columns, records

@@ -1,0 +1,65 @@
+"""The per-episode table (Parquet) and its summary by strategy (CSV)."""
+
+from __future__ import annotations
+
+import csv
+from pathlib import Path
+
+import numpy as np
+
+from evaluation.behaviour import STRATEGIES
+
+COLUMNS = ("episode", "target_x", "target_y", "target_distance", "box_x0", "box_y0", "return",
+           "success", "first_success_step", "steps_left", "attempts", "strategy",
+           "box_peak_height", "crossed_barrier", "fell_in_ditch")
+
+
+def to_table(columns: dict):
+  import pyarrow as pa
+  data = {}
+  for name in COLUMNS:
+    v = np.asarray(columns[name])
+    if name == "strategy":
+      data[name] = pa.array([STRATEGIES[int(c)] for c in v], pa.string())
+    elif name in ("success", "crossed_barrier", "fell_in_ditch"):
+      data[name] = pa.array(v.astype(bool))
+    elif name in ("episode", "first_success_step", "steps_left", "attempts"):
+      data[name] = pa.array(v.astype(np.int32))
+    else:
+      data[name] = pa.array(v.astype(np.float32))
+  return pa.table(data)
+
+
+def write_parquet(columns: dict, path: Path) -> None:
+  import pyarrow.parquet as pq
+  pq.write_table(to_table(columns), str(path))
+
+
+def read_parquet(path: Path) -> dict:
+  import pyarrow.parquet as pq
+  t = pq.read_table(str(path))
+  return {name: t.column(name).to_numpy(zero_copy_only=False) for name in t.column_names}
+
+
+def summary_rows(table: dict) -> list[dict]:
+  """Count, share, success rate and mean return per strategy, and all episodes."""
+  strategy = np.asarray(table["strategy"])
+  success = np.asarray(table["success"]).astype(bool)
+  ret = np.asarray(table["return"], np.float64)
+  rows = []
+  for name in STRATEGIES + ("all",):
+    m = np.ones_like(success) if name == "all" else strategy == name
+    n = int(m.sum())
+    rows.append({"strategy": name, "episodes": n, "share": round(n / max(len(m), 1), 4),
+                 "success_rate": round(float(success[m].mean()), 4) if n else 0.0,
+                 "mean_return": round(float(ret[m].mean()), 3) if n else 0.0})
+  return rows
+
+
+def write_summary(table: dict, path: Path) -> list[dict]:
+  rows = summary_rows(table)
+  with Path(path).open("w", newline="") as f:
+    w = csv.DictWriter(f, list(rows[0]))
+    w.writeheader()
+    w.writerows(rows)
+  return rows

@@ -1,0 +1,140 @@
+"""Behaviour labels on scripted episodes, the table, every figure, and a rendered frame."""
+
+import os
+
+import jax
+import numpy as np
+import pytest
+
+from evaluation import behaviour, figures, tables
+from scripted import episode_records, native_env, reset_with_box, run_script_fingers
+
+STRATEGY = {name: code for code, name in enumerate(behaviour.STRATEGIES)}
+
+
+def _summary(env, plan, box_xy=(0.10, 0.0)):
+  state = reset_with_box(env, jax.random.PRNGKey(0), box_xy)
+  flags, box_pos, reward = episode_records(run_script_fingers(env, state, plan))
+  s = behaviour.episode_summary(flags, box_pos, reward, env.scene.box_rest_z)
+  return {k: np.asarray(v) for k, v in s.items()}, flags
+
+
+def test_grasp_lift_throw_is_a_grab():
+  env = native_env("wall")
+  z = env.scene.box_rest_z
+  plan = ([((0.10, 0, 0.50), 1.0)] * 4 + [((0.10, 0, z + 0.005), 1.0)] * 4
+          + [((0.10, 0, z + 0.005), -1.0)] * 3 + [((0.10, 0, 0.60), -1.0)] * 5
+          + [((0.20, 0, 0.65), -1.0)] * 2 + [((0.20, 0, 0.65), 1.0)] * 6)
+  s, flags = _summary(env, plan)
+  assert flags["grasped"].any()
+  assert int(s["strategy"]) == STRATEGY["grab"] and int(s["attempts"]) == 1
+  assert float(s["box_peak_height"]) > 0.1
+
+
+def test_press_and_release_strike_over_the_wall_is_a_punch():
+  env = native_env("wall")
+  plan = ([((0.10, 0, 0.50), -1.0)] * 4 + [((0.10, 0, 0.40), -1.0)] * 4
+          + [((0.10, 0, 0.70), -1.0)] * 14)
+  s, flags = _summary(env, plan)
+  assert not flags["grasped"].any()
+  assert int(s["strategy"]) == STRATEGY["punch"] and bool(s["crossed_barrier"])
+  assert int(s["attempts"]) >= 1
+
+
+def test_slow_push_along_the_table_is_a_push():
+  env = native_env("wall")
+  z = env.scene.box_rest_z
+  plan = ([((0.03, 0, 0.50), -1.0)] * 2 + [((0.03, 0, z), -1.0)] * 3
+          + [((0.03 + 0.012 * i, 0, z), -1.0) for i in range(1, 12)])
+  s, flags = _summary(env, plan)
+  assert flags["touching"].any() and not flags["grasped"].any()
+  assert float(s["box_peak_height"]) < behaviour.LAUNCH_HEIGHT  # hops, no launch
+  assert int(s["strategy"]) == STRATEGY["push"]
+  assert not bool(s["crossed_barrier"])
+
+
+def test_no_contact_is_none_and_success_bookkeeping():
+  T = 6
+  flags = {k: np.zeros(T, bool) for k in ("touching", "grasped", "box_on_table", "box_airborne",
+                                          "crossed_barrier", "in_ditch", "is_success")}
+  flags["is_success"][3:] = True
+  box = np.zeros((T + 1, 3), np.float32)
+  s = behaviour.episode_summary(flags, box, -(~flags["is_success"]).astype(np.float32), 0.0)
+  assert int(s["strategy"]) == STRATEGY["none"] and int(s["attempts"]) == 0
+  assert int(s["first_success_step"]) == 3 and int(s["steps_left"]) == 2
+  assert float(s["return"]) == -3.0 and bool(s["success"])
+  flags["touching"][[0, 1, 4]] = True  # two contact runs
+  assert int(behaviour.episode_summary(flags, box, np.zeros(T), 0.0)["attempts"]) == 2
+
+
+def _tiny_table(n=40, seed=0):
+  rng = np.random.default_rng(seed)
+  cols = {
+      "episode": np.arange(n), "target_x": rng.uniform(0.25, 0.55, n),
+      "target_y": rng.uniform(-0.15, 0.15, n), "box_x0": rng.uniform(-0.1, 0.1, n),
+      "box_y0": rng.uniform(-0.1, 0.1, n), "return": -rng.integers(5, 60, n).astype(float),
+      "success": rng.random(n) < 0.6, "first_success_step": rng.integers(-1, 60, n),
+      "steps_left": rng.integers(0, 50, n), "attempts": rng.integers(0, 4, n),
+      "strategy": rng.integers(0, 4, n), "box_peak_height": rng.uniform(0, 0.2, n),
+      "crossed_barrier": rng.random(n) < 0.5, "fell_in_ditch": np.zeros(n, bool)}
+  cols["target_distance"] = np.hypot(cols["target_x"], cols["target_y"])
+  return cols
+
+
+def test_table_roundtrip_and_summary(tmp_path):
+  cols = _tiny_table()
+  tables.write_parquet(cols, tmp_path / "e.parquet")
+  t = tables.read_parquet(tmp_path / "e.parquet")
+  assert tuple(t) == tables.COLUMNS
+  assert set(t["strategy"]) <= set(behaviour.STRATEGIES)
+  rows = tables.write_summary(t, tmp_path / "s.csv")
+  assert rows[-1]["episodes"] == 40
+  assert sum(r["episodes"] for r in rows[:-1]) == 40
+  assert rows[-1]["success_rate"] == pytest.approx(np.mean(cols["success"]), abs=1e-4)
+
+
+def test_every_figure_is_drawn_from_a_tiny_table(tmp_path):
+  cols = _tiny_table()
+  tables.write_parquet(cols, tmp_path / "e.parquet")
+  t = tables.read_parquet(tmp_path / "e.parquet")
+  figures.return_vs_distance(t, tmp_path / "a.png")
+  figures.attempts_vs_steps_left(t, tmp_path / "b.png")
+  figures.success_density({"wall": t, "ditch": tables.read_parquet(tmp_path / "e.parquet")},
+                          tmp_path / "d.png")
+  T, n = 8, 3
+  rng = np.random.default_rng(1)
+  records = {"observation": rng.normal(size=(n, T + 1, 25)), "action": rng.normal(size=(n, T, 4)),
+             "desired_goal": rng.normal(size=(n, 3)), "box_pos": rng.normal(size=(n, T + 1, 3))}
+  for k in ("touching", "grasped", "box_airborne", "is_success"):
+    records[k] = rng.random((n, T)) < 0.5
+  figures.episode_panels(records, [(0, "grab"), (2, "punch")], 0.046, tmp_path / "c.png")
+  run = tmp_path / "run"
+  run.mkdir()
+  (run / "metrics.csv").write_text("epoch,env_steps,test_return\n1,100,-50\n2,200,-30\n")
+  figures.training_curves([run, run], tmp_path / "e.png")
+  for name in "abcde":
+    assert (tmp_path / f"{name}.png").stat().st_size > 5000
+
+
+def _gl_available():
+  os.environ.setdefault("MUJOCO_GL", "egl")
+  from evaluation import video
+  try:
+    video.make_renderer(native_env("wall").mj_model, 64, 64).close()
+    return True, ""
+  except video.NoGLError as e:
+    return False, str(e)
+
+
+def test_one_rendered_frame():
+  ok, why = _gl_available()
+  if not ok:
+    pytest.skip(f"no offscreen GL here: {why}")
+  from evaluation import video
+  env = native_env("wall")
+  renderer = video.make_renderer(env.mj_model, 96, 128)
+  frames = video.replay_frames(env, (0.05, 0.1), np.array([0.4, 0.0, 0.425]),
+                               np.zeros((2, 4), np.float32), renderer)
+  renderer.close()
+  assert len(frames) == 3 and frames[0].shape == (96, 128, 3)
+  assert frames[0].std() > 5  # a scene, not a blank image
