@@ -123,13 +123,14 @@ def run(args: TrainArgs) -> int:
     if not (run_dir / "config.json").exists():
       raise UsageError(f"--resume: {run_dir} is not a run directory (no config.json)")
     saved = json.loads((run_dir / "config.json").read_text())
-    for k in ("env", "seed", "backend"):
-      if k == "backend" and args.backend == "auto":
-        continue
-      if saved[k] != getattr(args, k if k != "backend" else "backend"):
-        raise UsageError(f"--resume: run has {k}={saved[k]!r}, not {getattr(args, k)!r}")
+    defaults = TrainArgs()
+    for k in ("env", "seed", "backend"):  # given explicitly, they must match the run's
+      given = getattr(args, k)
+      if given != getattr(defaults, k) and given != saved[k]:
+        raise UsageError(f"--resume: the run has {k}={saved[k]!r}, not {given!r}")
     cfg = saved
-    cfg["total_steps"] = args.total_steps
+    if args.total_steps != defaults.total_steps:  # extend (or shorten) the run
+      cfg["total_steps"] = args.total_steps
     backend = cfg["backend"]
   else:
     cfg = resolve(args, backend)

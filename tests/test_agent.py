@@ -225,3 +225,19 @@ def test_target_networks_follow_by_polyak_at_the_chosen_rate():
     assert float(sum(jax.tree.leaves(gap))) > 0  # a lagging copy, not the network itself
   # four updates of weight 0.5 pull the targets closer to the moving critic than one
   assert dist[1] > dist[0] > 0
+
+
+def test_init_from_starts_with_another_runs_weights_and_normalizer(tmp_path):
+  import train
+  from agents import checkpoint
+  src, fresh, warm = tmp_path / "src", tmp_path / "fresh", tmp_path / "warm"
+  assert train.main(_tiny_args(src, total_steps=200)) == 0
+  assert train.main(_tiny_args(fresh, total_steps=100)) == 0
+  assert train.main(_tiny_args(warm, total_steps=100, init_from=str(src))) == 0
+  agent = DDPGHER(native_env("reach"), AgentConfig(num_envs=2, num_test_envs=2, n_cycles=1,
+                                                   n_batches=2, batch_size=32,
+                                                   buffer_size=1000))
+  like = agent.init(jax.random.PRNGKey(0))
+  counts = {p.name: float(checkpoint.restore(p, like)[1].norm_o.count) for p in (src, fresh, warm)}
+  assert counts["warm"] == pytest.approx(counts["src"] + counts["fresh"])
+  assert train.main(_tiny_args(tmp_path / "x", init_from=str(tmp_path / "none"))) == 2
