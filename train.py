@@ -133,6 +133,9 @@ def run(args: TrainArgs) -> int:
       cfg["total_steps"] = args.total_steps
     backend = cfg["backend"]
   else:
+    if (run_dir / "config.json").exists():
+      raise UsageError(f"{run_dir} already holds a run: continue it with --resume, or choose "
+                       "another --out")
     cfg = resolve(args, backend)
   if args.init_from and not (Path(args.init_from) / "checkpoints").exists():
     raise UsageError(f"--init-from: no checkpoints in {args.init_from}")

@@ -90,6 +90,17 @@ class TaskConfig:
   box_mass: float = 2.0
   """Mass of the box (kg)."""
 
+  def __post_init__(self):
+    for name in ("episode_length", "n_substeps", "solver_iterations", "ls_iterations"):
+      if getattr(self, name) < 1:
+        raise ValueError(f"{name} must be >= 1, got {getattr(self, name)}")
+    for name in ("physics_timestep", "distance_threshold", "max_grip_delta"):
+      if not getattr(self, name) > 0:
+        raise ValueError(f"{name} must be > 0, got {getattr(self, name)}")
+    if any(lo > hi for lo, hi in zip(self.workspace_low, self.workspace_high)):
+      raise ValueError(f"workspace_low {self.workspace_low} exceeds workspace_high "
+                       f"{self.workspace_high}")
+
   def replace(self, **overrides: Any) -> "TaskConfig":
     """A copy with fields replaced; unknown names raise ValueError listing the valid ones."""
     valid = {f.name for f in dataclasses.fields(self)}

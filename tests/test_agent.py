@@ -189,10 +189,13 @@ def test_train_bad_arguments_give_one_line(tmp_path, capsys):
   assert train.main(_tiny_args(tmp_path / "a", env="wal")) == 2
   assert train.main(_tiny_args(tmp_path / "b", batch_size=5000, buffer_size=1000)) == 2
   assert train.main(_tiny_args(tmp_path / "nothing", resume=True)) == 2
+  (tmp_path / "taken").mkdir()
+  (tmp_path / "taken" / "config.json").write_text("{}")
+  assert train.main(_tiny_args(tmp_path / "taken")) == 2
   err = capsys.readouterr().err.strip().splitlines()
-  assert len(err) == 3 and all(line.startswith("train.py: error:") for line in err)
+  assert len(err) == 4 and all(line.startswith("train.py: error:") for line in err)
   assert "unknown env 'wal'" in err[0] and "larger than buffer_size" in err[1]
-  assert "not a run directory" in err[2]
+  assert "not a run directory" in err[2] and "already holds a run" in err[3]
 
 
 def test_epoch_is_traced_once_across_cycles_and_epochs():

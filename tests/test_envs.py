@@ -104,6 +104,8 @@ def test_unknown_names_keys_and_bad_actions_fail_clearly():
     mjx_envs.make("wal")
   with pytest.raises(ValueError, match="unknown config key"):
     mjx_envs.make("wall", box_softness=1.0)
+  with pytest.raises(ValueError, match="n_substeps must be >= 1"):
+    mjx_envs.make("wall", n_substeps=0)
   with pytest.raises(ValueError, match="unknown backend"):
     mjx_envs.make("wall", backend="gpu")
   env = native_env("wall")
