@@ -77,6 +77,10 @@ class TrainArgs:
   """Checkpoint every this many epochs (and at the end, and on Ctrl-C)."""
   native_threads: int = 0
   """CPU threads of the native backend (0: all)."""
+  devices: int | None = None
+  """Devices to shard envs, replay and batches over (default: all local devices)."""
+  distributed: bool = False
+  """Call jax.distributed.initialize() first (multi-host; see the README)."""
 
 
 class UsageError(Exception):
@@ -105,9 +109,11 @@ def main(args: TrainArgs) -> int:
 
 def run(args: TrainArgs) -> int:
   import jax
+  if args.distributed:
+    jax.distributed.initialize()
   import mjx_envs
   from mjx_envs.backends import resolve_backend
-  from agents import checkpoint
+  from agents import checkpoint, sharding
   from agents.config import AgentConfig
   from agents.metrics_log import MetricsLog, progress_line
   from agents.training import DDPGHER
@@ -145,7 +151,8 @@ def run(args: TrainArgs) -> int:
                              for k, v in cfg.items() if k in agent_fields})
   env = mjx_envs.make(cfg["env"], backend=backend, native_threads=cfg["native_threads"])
   try:
-    agent = DDPGHER(env, agent_cfg)
+    mesh = sharding.make_mesh(args.devices)
+    agent = DDPGHER(env, agent_cfg, mesh)
   except ValueError as e:
     raise UsageError(str(e)) from None
 
@@ -178,10 +185,11 @@ def run(args: TrainArgs) -> int:
           file=sys.stderr)
   previous = signal.signal(signal.SIGINT, on_sigint)
 
-  print(f"{cfg['env']} on {backend} ({jax.devices()[0].device_kind}): {n_epochs} epochs of "
+  print(f"{cfg['env']} on {backend} ({sharding.n_shards(mesh)} x "
+        f"{jax.devices()[0].device_kind}): {n_epochs} epochs of "
         f"{steps_per_epoch:,} env steps -> {run_dir}", file=sys.stderr)
   t0 = time.perf_counter()
-  epoch_fn = agent.jit_epoch().lower(ts).compile()
+  epoch_fn = agent.jit_epoch(like=ts).lower(ts).compile()
   compile_s = time.perf_counter() - t0
   print(f"compiled the epoch program in {compile_s:.1f} s", file=sys.stderr)
   with (run_dir / "compile_times.csv").open("a") as f:

@@ -36,11 +36,13 @@ def noise_scales(key, n: int, cfg: AgentConfig):
 
 
 def rollout(env, actor, actor_params, norm_o, norm_g, key, n: int, progress, explore: bool,
-            cfg: AgentConfig):
-  """n whole episodes; returns (Episodes, RolloutStats)."""
+            cfg: AgentConfig, constrain=lambda x: x):
+  """n whole episodes; returns (Episodes, RolloutStats). `constrain` places batch arrays
+  (sharding over devices)."""
   k_reset, k_noise, k_steps = jax.random.split(key, 3)
-  state = jax.vmap(env.reset, in_axes=(0, None))(jax.random.split(k_reset, n), progress)
-  noise_std = noise_scales(k_noise, n, cfg)
+  keys = constrain(jax.random.split(k_reset, n))
+  state = constrain(jax.vmap(env.reset, in_axes=(0, None))(keys, progress))
+  noise_std = constrain(noise_scales(k_noise, n, cfg))
 
   def policy(obs, k):
     o = normalizer.normalize(norm_o, obs["observation"], cfg.norm_clip)
@@ -50,12 +52,13 @@ def rollout(env, actor, actor_params, norm_o, norm_g, key, n: int, progress, exp
 
   def body(state, k):
     u = policy(state.obs, k)
-    nxt = jax.vmap(env.step)(state, u)
+    nxt = constrain(jax.vmap(env.step)(state, u))
     return nxt, (state.obs["observation"], state.obs["achieved_goal"], u, nxt.reward)
 
   final, (o, ag, u, r) = jax.lax.scan(body, state, jax.random.split(k_steps, env.episode_length))
   obs = jnp.concatenate([o, final.obs["observation"][None]], 0).swapaxes(0, 1)
   ags = jnp.concatenate([ag, final.obs["achieved_goal"][None]], 0).swapaxes(0, 1)
-  episodes = Episodes(obs=obs, ag=ags, g=final.obs["desired_goal"], u=u.swapaxes(0, 1))
+  episodes = constrain(Episodes(obs=obs, ag=ags, g=final.obs["desired_goal"],
+                                u=u.swapaxes(0, 1)))
   stats = RolloutStats(success=final.info["is_success"].astype(jnp.float32), ret=r.sum(0))
   return episodes, stats

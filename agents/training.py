@@ -7,7 +7,7 @@ import jax.numpy as jnp
 import optax
 from flax import struct
 
-from agents import her, losses, normalizer, replay
+from agents import her, losses, normalizer, replay, sharding
 from agents.config import AgentConfig
 from agents.networks import Actor, Critic
 from agents.rollout import rollout
@@ -32,11 +32,17 @@ class TrainingState:
 class DDPGHER:
   """Static description of the learner for one env; its methods are pure functions."""
 
-  def __init__(self, env, cfg: AgentConfig):
-    self.env, self.cfg = env, cfg
+  def __init__(self, env, cfg: AgentConfig, mesh=None):
+    self.env, self.cfg, self.mesh = env, cfg, mesh
     self.T = env.episode_length
     self.gamma = cfg.discount(self.T)
-    self.capacity = replay.capacity_episodes(cfg.buffer_size, self.T)
+    shards = sharding.n_shards(mesh)
+    for name in ("num_envs", "num_test_envs", "batch_size"):
+      if getattr(cfg, name) % shards:
+        raise ValueError(f"{name}={getattr(cfg, name)} is not a multiple of the {shards} "
+                         "devices")
+    # whole episodes, and a whole number of them per device
+    self.capacity = replay.capacity_episodes(cfg.buffer_size, self.T) // shards * shards
     if cfg.num_envs > self.capacity:
       raise ValueError(f"num_envs={cfg.num_envs} episodes per cycle exceed the replay "
                        f"({cfg.buffer_size} transitions = {self.capacity} episodes)")
@@ -51,7 +57,14 @@ class DDPGHER:
     self.critic_tx = optax.adam(cfg.critic_lr)
     self.trace_count = 0  # times the epoch function was traced (a Python side effect)
 
+  def constrain(self, tree):
+    return sharding.constrain_batch(tree, self.mesh)
+
   def init(self, key) -> TrainingState:
+    """A fresh state, placed on the mesh (replay sharded, the rest replicated)."""
+    return sharding.place_training_state(self._init(key), self.mesh)
+
+  def _init(self, key) -> TrainingState:
     k_a, k_c, key = jax.random.split(key, 3)
     o = jnp.zeros((1, self.env.observation_size))
     g = jnp.zeros((1, self.env.goal_size))
@@ -73,8 +86,8 @@ class DDPGHER:
   # One gradient step ---------------------------------------------------------------------
 
   def _sample(self, key, episodes, n_valid, batch_size):
-    return her.sample(key, episodes, n_valid, batch_size, self.env.compute_reward,
-                      self.cfg.replay_strategy, self.cfg.replay_k)
+    return self.constrain(her.sample(key, episodes, n_valid, batch_size, self.env.compute_reward,
+                                     self.cfg.replay_strategy, self.cfg.replay_k))
 
   def update(self, ts: TrainingState, key):
     cfg = self.cfg
@@ -106,8 +119,10 @@ class DDPGHER:
     cfg = self.cfg
     key, k_roll, k_norm, k_upd = jax.random.split(ts.key, 4)
     episodes, stats = rollout(self.env, self.actor, ts.actor_params, ts.norm_o, ts.norm_g,
-                              k_roll, cfg.num_envs, ts.env_steps.astype(jnp.float32), True, cfg)
+                              k_roll, cfg.num_envs, ts.env_steps.astype(jnp.float32), True, cfg,
+                              self.constrain)
     rep = replay.insert(ts.replay, episodes)
+    rep = rep.replace(data=self.constrain(rep.data))
     # as baselines: the normalizer sees relabelled transitions of the new episodes
     fresh = self._sample(k_norm, episodes, cfg.num_envs, cfg.num_envs * self.T)
     norm_o = normalizer.update(ts.norm_o, jnp.concatenate([fresh.o, fresh.o2]), cfg.norm_eps)
@@ -138,10 +153,16 @@ class DDPGHER:
     key, k_test = jax.random.split(ts.key)
     _, stats = rollout(self.env, self.actor, ts.actor_params, ts.norm_o, ts.norm_g, k_test,
                        self.cfg.num_test_envs, ts.env_steps.astype(jnp.float32), False,
-                       self.cfg)
+                       self.cfg, self.constrain)
     metrics["test_success"] = stats.success.mean()
     metrics["test_return"] = stats.ret.mean()
     return ts.replace(key=key), metrics
 
-  def jit_epoch(self):
-    return jax.jit(self.epoch, donate_argnums=0)
+  def jit_epoch(self, like: TrainingState | None = None):
+    """The jitted epoch, with the state's buffers donated. On a mesh, pass a placed state as
+    `like` so that every epoch returns the state with the shardings it came in with."""
+    if self.mesh is None or like is None:
+      return jax.jit(self.epoch, donate_argnums=0)
+    shardings = jax.tree.map(lambda x: x.sharding, like)
+    replicated = jax.sharding.NamedSharding(self.mesh, jax.sharding.PartitionSpec())
+    return jax.jit(self.epoch, donate_argnums=0, out_shardings=(shardings, replicated))

@@ -1,0 +1,33 @@
+"""Run by tests/test_multidevice.py in a process that simulates 4 CPU devices: tiny training
+runs on 4 and on 1 device, and a 4-device checkpoint resumed on 1. Prints JSON."""
+
+import csv
+import json
+import sys
+from pathlib import Path
+
+import jax
+
+import train
+
+assert jax.device_count() == 4, jax.devices()
+root = Path(sys.argv[1])
+
+
+def args(out, devices, total_steps=400, resume=False):
+  return train.TrainArgs(env="reach", backend="native", num_envs=4, total_steps=total_steps,
+                         n_cycles=1, n_batches=3, batch_size=32, buffer_size=1000,
+                         num_test_envs=4, out=str(root / out), checkpoint_every=1, seed=5,
+                         devices=devices, resume=resume)
+
+
+def rows(out):
+  with (root / out / "metrics.csv").open() as f:
+    return [{k: float(v) for k, v in r.items() if k not in ("wall_time", "steps_per_s")}
+            for r in csv.DictReader(f)]
+
+
+codes = [train.main(args("four", 4)), train.main(args("one", 1)),
+         train.main(args("cut", 4, total_steps=200)),
+         train.main(args("cut", 1, resume=True))]
+print(json.dumps({"codes": codes, "four": rows("four"), "one": rows("one"), "cut": rows("cut")}))
