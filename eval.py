@@ -37,6 +37,8 @@ class EvalArgs:
   """Physics backend of the sweep: auto | mjx | native."""
   seed: int = 12345
   """Seed of the test episodes."""
+  devices: int | None = None
+  """Devices to shard each chunk over (default: all)."""
 
 
 @dataclasses.dataclass
@@ -53,7 +55,7 @@ class EvalError(Exception):
   """A problem with the inputs, reported as one line."""
 
 
-def load_run(run_dir: Path, backend: str):
+def load_run(run_dir: Path, backend: str, mesh=None):
   """(env, agent, training state) of a run's latest checkpoint."""
   import dataclasses as dc
   import jax
@@ -78,6 +80,7 @@ def load_run(run_dir: Path, backend: str):
   agent_cfg = AgentConfig(**{k: (tuple(v) if isinstance(v, list) else v)
                              for k, v in cfg.items() if k in fields})
   env = mjx_envs.make(env_name, backend=backend)
+  # restored on one device: the sweep needs only the weights and the normaliser
   agent = DDPGHER(env, agent_cfg)
   try:
     epoch, ts = checkpoint.restore(run_dir, agent.init(jax.random.PRNGKey(0)))
@@ -108,7 +111,12 @@ def evaluate(args: EvalArgs) -> int:
   run_dir = Path(args.run_dir)
   if args.episodes < 1:
     raise EvalError("--episodes must be at least 1")
-  env, agent, ts, epoch = load_run(run_dir, args.backend)
+  from agents import sharding
+  try:
+    mesh = sharding.make_mesh(args.devices)
+  except ValueError as e:
+    raise EvalError(str(e)) from None
+  env, agent, ts, epoch = load_run(run_dir, args.backend, mesh)
   out = Path(args.out) if args.out else run_dir / "eval"
   (out / "figures").mkdir(parents=True, exist_ok=True)
   chunk = args.chunk or (8192 if env.backend == "mjx" else 512)
@@ -124,7 +132,7 @@ def evaluate(args: EvalArgs) -> int:
 
   cols, records = sweep.sweep(env, agent.actor, ts.actor_params, ts.norm_o, ts.norm_g,
                               args.episodes, chunk, jax.random.PRNGKey(args.seed), record,
-                              agent.cfg.norm_clip, progress)
+                              agent.cfg.norm_clip, progress, mesh)
   print(file=sys.stderr)
   tables.write_parquet(cols, out / "episodes.parquet")
   table = tables.read_parquet(out / "episodes.parquet")

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import math
+
 import jax
 import jax.numpy as jnp
 import optax
@@ -11,6 +13,9 @@ from agents import her, losses, normalizer, replay, sharding
 from agents.config import AgentConfig
 from agents.networks import Actor, Critic
 from agents.rollout import rollout
+
+
+REPLAY_ALIGN = 8
 
 
 @struct.dataclass
@@ -41,8 +46,10 @@ class DDPGHER:
       if getattr(cfg, name) % shards:
         raise ValueError(f"{name}={getattr(cfg, name)} is not a multiple of the {shards} "
                          "devices")
-    # whole episodes, and a whole number of them per device
-    self.capacity = replay.capacity_episodes(cfg.buffer_size, self.T) // shards * shards
+    # whole episodes, a whole number per device, and the same count for 1, 2, 4 or 8 devices
+    # so that a checkpoint restores on any of them
+    align = math.lcm(REPLAY_ALIGN, shards)
+    self.capacity = max(replay.capacity_episodes(cfg.buffer_size, self.T) // align, 1) * align
     if cfg.num_envs > self.capacity:
       raise ValueError(f"num_envs={cfg.num_envs} episodes per cycle exceed the replay "
                        f"({cfg.buffer_size} transitions = {self.capacity} episodes)")

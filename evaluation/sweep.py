@@ -13,20 +13,21 @@ FLAG_NAMES = ("is_success", "grasped", "touching", "box_on_table", "box_airborne
               "crossed_barrier", "in_ditch")
 
 
-def make_chunk_fn(env, actor, chunk: int, norm_clip: float = 5.0, record: bool = False):
+def make_chunk_fn(env, actor, chunk: int, norm_clip: float = 5.0, record: bool = False,
+                  constrain=lambda x: x):
   """fn(actor_params, norm_o, norm_g, key) -> (per-episode columns, per-step records or None)
-  for `chunk` episodes."""
+  for `chunk` episodes; `constrain` places the batch arrays (sharding over devices)."""
   origin = jnp.asarray(env.scene.init_grip_pos, jnp.float32)
   rest_z = float(env.scene.box_rest_z)
 
   def run(actor_params, norm_o, norm_g, key):
-    state = jax.vmap(env.reset)(jax.random.split(key, chunk))
+    state = constrain(jax.vmap(env.reset)(constrain(jax.random.split(key, chunk))))
 
     def body(state, _):
       o = normalizer.normalize(norm_o, state.obs["observation"], norm_clip)
       g = normalizer.normalize(norm_g, state.obs["desired_goal"], norm_clip)
       u = actor.apply(actor_params, o, g)
-      nxt = jax.vmap(env.step)(state, u)
+      nxt = constrain(jax.vmap(env.step)(state, u))
       flags = {k: nxt.info[k] for k in FLAG_NAMES}
       out = (flags, nxt.obs["achieved_goal"], nxt.reward)
       if record:
@@ -52,13 +53,21 @@ def make_chunk_fn(env, actor, chunk: int, norm_clip: float = 5.0, record: bool =
 
 
 def sweep(env, actor, params, norm_o, norm_g, episodes: int, chunk: int, key, record_steps: int,
-          norm_clip: float = 5.0, progress=None):
-  """Columns of `episodes` episodes (numpy), and per-step records of the first record_steps."""
+          norm_clip: float = 5.0, progress=None, mesh=None):
+  """Columns of `episodes` episodes (numpy), and per-step records of the first record_steps.
+  With a mesh, each chunk's episodes are sharded over its devices."""
+  from agents import sharding
+  shards = sharding.n_shards(mesh)
   chunk = max(1, min(chunk, episodes))
-  run = jax.jit(make_chunk_fn(env, actor, chunk, norm_clip, record=False))
-  run_rec = jax.jit(make_chunk_fn(env, actor, chunk, norm_clip, record=True)) \
-      if record_steps > 0 else None
-  cols, recs, done, i = [], [], 0, 0
+  chunk = -(-chunk // shards) * shards  # a whole number of episodes per device
+  constrain = lambda tree: sharding.constrain_batch(tree, mesh)
+  if mesh is not None:  # the weights on every device of the mesh
+    replicated = jax.sharding.NamedSharding(mesh, jax.sharding.PartitionSpec())
+    params, norm_o, norm_g = jax.device_put((params, norm_o, norm_g), replicated)
+  run = jax.jit(make_chunk_fn(env, actor, chunk, norm_clip, record=False, constrain=constrain))
+  run_rec = jax.jit(make_chunk_fn(env, actor, chunk, norm_clip, record=True,
+                                  constrain=constrain)) if record_steps > 0 else None
+  cols, recs, done = [], [], 0
   while done < episodes:
     key, sub = jax.random.split(key)
     fn = run_rec if (run_rec is not None and done < record_steps) else run
@@ -69,7 +78,6 @@ def sweep(env, actor, params, norm_o, norm_g, episodes: int, chunk: int, key, re
       keep = min(take, record_steps - done)
       recs.append({k: np.asarray(v)[:keep] for k, v in r.items()})
     done += take
-    i += 1
     if progress is not None:
       progress(done, episodes)
   columns = {k: np.concatenate([c[k] for c in cols]) for k in cols[0]}

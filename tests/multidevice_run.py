@@ -8,7 +8,9 @@ from pathlib import Path
 
 import jax
 
+import eval as evaluate
 import train
+from evaluation import tables
 
 assert jax.device_count() == 4, jax.devices()
 root = Path(sys.argv[1])
@@ -30,4 +32,12 @@ def rows(out):
 codes = [train.main(args("four", 4)), train.main(args("one", 1)),
          train.main(args("cut", 4, total_steps=200)),
          train.main(args("cut", 1, resume=True))]
-print(json.dumps({"codes": codes, "four": rows("four"), "one": rows("one"), "cut": rows("cut")}))
+sweeps = {}
+for n in (4, 1):
+  codes.append(evaluate.main([str(root / "one"), "--episodes", "40", "--record-steps", "8",
+                              "--chunk", "16", "--devices", str(n), "--out",
+                              str(root / f"eval{n}")]))
+  t = tables.read_parquet(root / f"eval{n}" / "episodes.parquet")
+  sweeps[n] = {k: [float(x) for x in t[k]] for k in ("return", "target_x", "box_x0")}
+print(json.dumps({"codes": codes, "four": rows("four"), "one": rows("one"), "cut": rows("cut"),
+                  "eval4": sweeps[4], "eval1": sweeps[1]}))

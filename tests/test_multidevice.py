@@ -31,10 +31,16 @@ def _close(a, b, tol=1e-3):
 
 
 def test_four_devices_give_the_metrics_of_one(runs):
-  assert runs["codes"] == [0, 0, 0, 0]
+  assert runs["codes"] == [0] * 6
   assert len(runs["four"]) == 2
   _close(runs["four"], runs["one"])
 
 
 def test_a_four_device_checkpoint_resumes_on_one(runs):
   _close(runs["cut"], runs["one"])
+
+
+def test_an_eval_sweep_sharded_over_four_devices_equals_one(runs):
+  for k, v in runs["eval1"].items():
+    assert len(v) == 40
+    assert v == pytest.approx(runs["eval4"][k], abs=1e-4), k
