@@ -81,6 +81,12 @@ class TrainArgs:
   """Devices to shard envs, replay and batches over (default: all local devices)."""
   distributed: bool = False
   """Call jax.distributed.initialize() first (multi-host; see the README)."""
+  coordinator: str | None = None
+  """With --distributed: host:port of process 0 (default: detected from the cluster)."""
+  num_processes: int | None = None
+  """With --distributed: number of processes (default: detected)."""
+  process_id: int | None = None
+  """With --distributed: this process's index (default: detected)."""
 
 
 class UsageError(Exception):
@@ -110,7 +116,8 @@ def main(args: TrainArgs) -> int:
 def run(args: TrainArgs) -> int:
   import jax
   if args.distributed:
-    jax.distributed.initialize()
+    jax.distributed.initialize(coordinator_address=args.coordinator,
+                               num_processes=args.num_processes, process_id=args.process_id)
   import mjx_envs
   from mjx_envs.backends import resolve_backend
   from agents import checkpoint, sharding
