@@ -26,7 +26,8 @@ def return_vs_distance(table: dict, path: Path) -> None:
   ax.set_xlabel("target distance from the gripper's start (m)")
   ax.set_ylabel("episode return")
   ax.set_title("successful episodes by strategy")
-  ax.legend(markerscale=3, fontsize=8)
+  if ax.get_legend_handles_labels()[0]:
+    ax.legend(markerscale=3, fontsize=8)
   fig.tight_layout()
   fig.savefig(path, dpi=100)
   plt.close(fig)
@@ -108,7 +109,8 @@ def success_density(tables: dict[str, dict], path: Path, bins: int = 30) -> None
       ax.plot(0.5 * (edges[1:] + edges[:-1]), hist, label=f"{name} ({ok.mean():.2f} success)")
   ax.set_xlabel("target x (m from the gripper's start)")
   ax.set_ylabel("density of successful episodes")
-  ax.legend(fontsize=8)
+  if ax.get_legend_handles_labels()[0]:
+    ax.legend(fontsize=8)
   fig.tight_layout()
   fig.savefig(path, dpi=100)
   plt.close(fig)
