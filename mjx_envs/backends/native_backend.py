@@ -66,10 +66,11 @@ class NativePhysics:
     return self._batches[nsim]
 
   def _outputs(self, f, lead):
-    return (_to_bits(f["qpos"]).reshape(lead + (-1,)),
-            _to_bits(f["qvel"]).reshape(lead + (-1,)),
-            _to_bits(f["qacc_warmstart"]).reshape(lead + (-1,)),
-            np.asarray(f["sensordata"], np.float32).reshape(lead + (-1,)))
+    # copies: the bound arrays are live and the next call overwrites them
+    return (_to_bits(f["qpos"]).reshape(lead + (-1,)).copy(),
+            _to_bits(f["qvel"]).reshape(lead + (-1,)).copy(),
+            _to_bits(f["qacc_warmstart"]).reshape(lead + (-1,)).copy(),
+            np.array(f["sensordata"], np.float32).reshape(lead + (-1,)))
 
   def _reset_host(self, qpos, mocap_pos, ctrl):
     lead = qpos.shape[:-1]
