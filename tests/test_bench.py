@@ -1,0 +1,33 @@
+"""The benchmark scripts run and print the figures their users read (tiny sizes; no timing
+is asserted)."""
+
+import json
+import sys
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "bench"))
+
+import env_throughput  # noqa: E402
+import train_throughput  # noqa: E402
+
+
+def test_env_throughput_json_rows(capsys):
+  env_throughput.main(env_throughput.Args(env="push", backend="native", batch=(2, 4), steps=3,
+                                          seconds=0.05, json=True, set=("n_substeps=5",)))
+  rows = json.loads(capsys.readouterr().out)
+  assert [r["batch"] for r in rows] == [2, 4]
+  for r in rows:
+    assert r["env_steps_per_s"] > 0 and r["compile_s"] >= 0 and r["backend"] == "native"
+    assert r["overrides"] == {"n_substeps": 5}
+
+
+def test_train_throughput_json_object(capsys):
+  train_throughput.main(train_throughput.Args(env="reach", backend="native", num_envs=2,
+                                              batch_size=16, n_batches=2, buffer_size=500,
+                                              seconds=0.05, json=True))
+  out = json.loads(capsys.readouterr().out)
+  for k in ("compile_s", "collect_env_steps_per_s", "grad_steps_per_s",
+            "end_to_end_env_steps_per_s", "peak_memory_bytes"):
+    assert k in out
+  assert out["grad_steps_per_s"] > 0 and out["end_to_end_env_steps_per_s"] > 0
+  assert abs(sum(out["share"].values()) - 1.0) < 0.01
