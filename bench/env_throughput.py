@@ -30,7 +30,7 @@ class Args:
   """Registered env name."""
   backend: str = "auto"
   """auto | mjx | native."""
-  batch: tuple[int, ...] = (64, 256)
+  batch: tuple[int, ...] = (1024,)
   """Numbers of envs stepped at once (one row each)."""
   seconds: float = 5.0
   """Approximate measuring time per batch size (after compile and warm-up)."""
