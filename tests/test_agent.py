@@ -244,3 +244,18 @@ def test_init_from_starts_with_another_runs_weights_and_normalizer(tmp_path):
   counts = {p.name: float(checkpoint.restore(p, like)[1].norm_o.count) for p in (src, fresh, warm)}
   assert counts["warm"] == pytest.approx(counts["src"] + counts["fresh"])
   assert train.main(_tiny_args(tmp_path / "x", init_from=str(tmp_path / "none"))) == 2
+
+
+def test_exploration_noise_random_actions_and_per_env_scales():
+  from agents.rollout import exploration_actions, noise_scales
+  cfg = AgentConfig(random_eps=0.0, noise_eps_range=(0.05, 0.5))
+  std = noise_scales(jax.random.PRNGKey(0), 64, cfg)
+  assert float(std.min()) >= 0.05 and float(std.max()) <= 0.5 and float(std.std()) > 0.05
+  u = jnp.zeros((64, 4000))
+  noisy = exploration_actions(jax.random.PRNGKey(1), u, std, cfg)
+  np.testing.assert_allclose(np.asarray(noisy).std(1), np.asarray(std), rtol=0.1)
+  cfg = AgentConfig(random_eps=0.3, noise_eps=0.0)
+  a = exploration_actions(jax.random.PRNGKey(2), jnp.zeros((20000, 4)),
+                          noise_scales(jax.random.PRNGKey(3), 20000, cfg), cfg)
+  replaced = np.abs(np.asarray(a)).sum(1) > 0
+  assert abs(replaced.mean() - 0.3) < 0.02 and float(jnp.abs(a).max()) <= 1.0
