@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
-# One device call's worth of GPU measurements, logs under ${OUT:-bench_out}/.
-#   bash bench/gpu_session.sh [env|train|push|eval|all]
+# The GPU measurements of BENCHMARKS.md still to be made, in one go; logs under ${OUT:-bench_out}/.
+#   bash bench/gpu_measurements.sh [env|train|push|eval|all]
 # env:   MJX env throughput of wall at 4096 / 8192 / 16384 envs and the scene variants;
 # train: bench/train_throughput.py with the mjx training defaults;
 # push:  a Push learning run with the mjx defaults, cut at PUSH_SECONDS (default 300);
