@@ -57,7 +57,6 @@ class EvalError(Exception):
 
 def load_run(run_dir: Path, backend: str, mesh=None):
   """(env, agent, training state) of a run's latest checkpoint."""
-  import dataclasses as dc
   import jax
   import mjx_envs
   from agents import checkpoint
@@ -76,9 +75,7 @@ def load_run(run_dir: Path, backend: str, mesh=None):
     raise EvalError(f"{cfg_path} is unreadable ({e})") from None
   if checkpoint.latest_epoch(run_dir) is None:
     raise EvalError(f"{run_dir} has no checkpoint (train longer, or check --out)")
-  fields = {f.name for f in dc.fields(AgentConfig)}
-  agent_cfg = AgentConfig(**{k: (tuple(v) if isinstance(v, list) else v)
-                             for k, v in cfg.items() if k in fields})
+  agent_cfg = AgentConfig.from_dict(cfg)
   env = mjx_envs.make(env_name, backend=backend)
   # restored on one device: the sweep needs only the weights and the normaliser
   agent = DDPGHER(env, agent_cfg)

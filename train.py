@@ -153,9 +153,7 @@ def run(args: TrainArgs) -> int:
   if args.init_from and not (Path(args.init_from) / "checkpoints").exists():
     raise UsageError(f"--init-from: no checkpoints in {args.init_from}")
 
-  agent_fields = {f.name for f in dataclasses.fields(AgentConfig)}
-  agent_cfg = AgentConfig(**{k: (tuple(v) if isinstance(v, list) else v)
-                             for k, v in cfg.items() if k in agent_fields})
+  agent_cfg = AgentConfig.from_dict(cfg)
   env = mjx_envs.make(cfg["env"], backend=backend, native_threads=cfg["native_threads"])
   try:
     mesh = sharding.make_mesh(args.devices)

@@ -50,5 +50,12 @@ class AgentConfig:
   def discount(self, episode_length: int) -> float:
     return 1.0 - 1.0 / episode_length if self.gamma is None else self.gamma
 
+  @classmethod
+  def from_dict(cls, settings: dict) -> "AgentConfig":
+    """The agent's fields of a run's config.json (JSON lists become tuples)."""
+    names = {f.name for f in dataclasses.fields(cls)}
+    return cls(**{k: tuple(v) if isinstance(v, list) else v
+                  for k, v in settings.items() if k in names})
+
   def replace(self, **kw) -> "AgentConfig":
     return dataclasses.replace(self, **kw)

@@ -136,16 +136,16 @@ class DDPGHER:
     norm_g = normalizer.update(ts.norm_g, fresh.g, cfg.norm_eps)
     ts = ts.replace(replay=rep, norm_o=norm_o, norm_g=norm_g, key=key,
                     env_steps=ts.env_steps + cfg.num_envs * self.T)
-    every = cfg.target_update_every
-    if every == 0:
-      ts, upd_metrics = jax.lax.scan(self.update, ts, jax.random.split(k_upd, cfg.n_batches))
-      ts = self.update_targets(ts)
-    else:
-      def step(ts, key):
-        ts, m = self.update(ts, key)
-        ts = jax.lax.cond(ts.grad_steps % every == 0, self.update_targets, lambda s: s, ts)
-        return ts, m
-      ts, upd_metrics = jax.lax.scan(step, ts, jax.random.split(k_upd, cfg.n_batches))
+    # 0 means once per cycle: grad_steps advances n_batches a cycle, so the last step of
+    # each cycle is the one where grad_steps % n_batches == 0
+    every = cfg.target_update_every or cfg.n_batches
+
+    def step(ts, key):
+      ts, m = self.update(ts, key)
+      ts = jax.lax.cond(ts.grad_steps % every == 0, self.update_targets, lambda s: s, ts)
+      return ts, m
+
+    ts, upd_metrics = jax.lax.scan(step, ts, jax.random.split(k_upd, cfg.n_batches))
     metrics = {k: v.mean() for k, v in upd_metrics.items()}
     metrics["train_success"] = stats.success.mean()
     metrics["train_return"] = stats.ret.mean()

@@ -54,26 +54,27 @@ def parse_overrides(pairs) -> dict:
   return out
 
 
-def rollout_fn(env):
+def rollout_fn(env, batch: int, steps: int):
+  """key -> a scalar of `batch` envs reset and stepped `steps` times with random actions."""
   def rollout(key):
     k_reset, k_act = jax.random.split(key)
-    keys = jax.random.split(k_reset, rollout.batch)
+    keys = jax.random.split(k_reset, batch)
     state = jax.vmap(env.reset)(keys)
 
     def body(state, k):
-      a = jax.random.uniform(k, (rollout.batch, env.action_size), minval=-1.0, maxval=1.0)
+      a = jax.random.uniform(k, (batch, env.action_size), minval=-1.0, maxval=1.0)
       state = jax.vmap(env.step)(state, a)
       return state, state.reward.sum()
 
-    state, rewards = jax.lax.scan(body, state, jax.random.split(k_act, rollout.steps))
+    state, rewards = jax.lax.scan(body, state, jax.random.split(k_act, steps))
     return rewards.sum() + state.obs["achieved_goal"].sum()
   return rollout
 
 
-def measure(env, batch: int, seconds: float, steps: int | None = None) -> dict:
-  fn = rollout_fn(env)
-  fn.batch = batch
-  fn.steps = steps or env.episode_length
+def measure(env, batch: int, seconds: float, steps: int | None = None,
+            overrides: dict | None = None) -> dict:
+  steps = steps or env.episode_length
+  fn = rollout_fn(env, batch, steps)
   key = jax.random.PRNGKey(0)
   t0 = time.perf_counter()
   compiled = jax.jit(fn).lower(key).compile()
@@ -92,9 +93,9 @@ def measure(env, batch: int, seconds: float, steps: int | None = None) -> dict:
   return {
       "env": env.name, "backend": env.backend, "device": device.device_kind, "batch": batch,
       "compile_s": round(compile_s, 2),
-      "env_steps_per_s": round(episodes * batch * fn.steps / elapsed, 1),
+      "env_steps_per_s": round(episodes * batch * steps / elapsed, 1),
       "peak_memory_bytes": stats.get("peak_bytes_in_use"),
-      "overrides": measure.overrides,
+      "overrides": overrides or {},
   }
 
 
@@ -102,10 +103,9 @@ def main(args: Args) -> None:
   overrides = parse_overrides(args.set)
   env = mjx_envs.make(args.env, backend=args.backend, native_threads=args.native_threads,
                       **overrides)
-  measure.overrides = overrides
   rows = []
   for b in args.batch:
-    rows.append(measure(env, b, args.seconds, args.steps))
+    rows.append(measure(env, b, args.seconds, args.steps, overrides))
     if not args.json:
       print(f"  measured batch {b}: {rows[-1]['env_steps_per_s']:,.0f} env steps/s",
             file=sys.stderr)

@@ -75,8 +75,7 @@ def main(args: Args) -> dict:
   T = env.episode_length
   steps_per_cycle = args.num_envs * T
 
-  physics = rollout_fn(env)
-  physics.batch, physics.steps = args.num_envs, T
+  physics = rollout_fn(env, args.num_envs, T)
   _, t_physics = timed(physics, jax.random.PRNGKey(1), seconds=args.seconds)
 
   def collect(ts):
