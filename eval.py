@@ -59,6 +59,7 @@ def load_run(run_dir: Path, backend: str, mesh=None):
   """(env, agent, training state) of a run's latest checkpoint."""
   import jax
   import mjx_envs
+  from mjx_envs.config import parse_overrides
   from agents import checkpoint
   from agents.config import AgentConfig
   from agents.training import DDPGHER
@@ -76,7 +77,10 @@ def load_run(run_dir: Path, backend: str, mesh=None):
   if checkpoint.latest_epoch(run_dir) is None:
     raise EvalError(f"{run_dir} has no checkpoint (train longer, or check --out)")
   agent_cfg = AgentConfig.from_dict(cfg)
-  env = mjx_envs.make(env_name, backend=backend)
+  try:
+    env = mjx_envs.make(env_name, backend=backend, **parse_overrides(cfg.get("env_set", ())))
+  except ValueError as e:
+    raise EvalError(f"{cfg_path}: bad env_set ({e})") from None
   # restored on one device: the sweep needs only the weights and the normaliser
   agent = DDPGHER(env, agent_cfg)
   try:
@@ -143,19 +147,19 @@ def evaluate(args: EvalArgs) -> int:
     picks = pick_panel_episodes(records, table, len(records["action"]))
     figures.episode_panels(records, picks, env.dt, out / "figures" / "episodes.png")
   if args.render:
-    render_videos(env.name, records, args.render, out / "videos", env.dt)
+    render_videos(env, records, args.render, out / "videos")
   for r in rows:
     print(f"  {r['strategy']:<6} {r['episodes']:>8} episodes  share {r['share']:.3f}  "
           f"success {r['success_rate']:.3f}  return {r['mean_return']:.1f}", file=sys.stderr)
   return 0
 
 
-def render_videos(env_name: str, records, n: int, out: Path, dt: float) -> None:
+def render_videos(env, records, n: int, out: Path) -> None:
   import mjx_envs
   from evaluation import video
   if records is None:
     raise EvalError("--render needs recorded episodes (--record-steps > 0)")
-  native = mjx_envs.make(env_name, backend="native")
+  native = env if env.backend == "native" else mjx_envs.Env(env.name, env.config, "native")
   try:
     renderer = video.make_renderer(native.mj_model)
   except video.NoGLError as e:
@@ -164,7 +168,7 @@ def render_videos(env_name: str, records, n: int, out: Path, dt: float) -> None:
   for i in range(min(n, len(records["action"]))):
     frames = video.replay_frames(native, records["box_pos"][i, 0, :2],
                                  records["desired_goal"][i], records["action"][i], renderer)
-    video.write_gif(frames, out / f"episode_{i:03d}.gif", dt)
+    video.write_gif(frames, out / f"episode_{i:03d}.gif", env.dt)
 
 
 def compare(args: CompareArgs) -> int:

@@ -32,6 +32,9 @@ class TrainArgs:
   """Env name (see mjx_envs.names())."""
   backend: str = "auto"
   """Physics backend: auto (mjx on a GPU, native on a CPU), mjx or native."""
+  env_set: tuple[str, ...] = ()
+  """Env config overrides KEY=VALUE (mjx_envs.config.TaskConfig fields), e.g.
+  --env-set box_solref="(0.02,0.25)" n_substeps=6; saved with the run, used by eval.py."""
   num_envs: int | None = None
   """Episodes collected in parallel per cycle (default per backend: mjx 1024, native 32)."""
   total_steps: int = 100_000_000
@@ -75,6 +78,9 @@ class TrainArgs:
   """Start from the weights and normalizer of another run directory's latest checkpoint."""
   checkpoint_every: int = 5
   """Checkpoint every this many epochs (and at the end, and on Ctrl-C)."""
+  time_limit_s: float = 0.0
+  """Stop and checkpoint after the first epoch that ends this many seconds after training
+  started in this process (0: no limit); continue later with --resume."""
   native_threads: int = 0
   """CPU threads of the native backend (0: all)."""
   devices: int | None = None
@@ -120,6 +126,7 @@ def run(args: TrainArgs) -> int:
                                num_processes=args.num_processes, process_id=args.process_id)
   import mjx_envs
   from mjx_envs.backends import resolve_backend
+  from mjx_envs.config import parse_overrides
   from agents import checkpoint, sharding
   from agents.config import AgentConfig
   from agents.metrics_log import MetricsLog, progress_line
@@ -154,7 +161,11 @@ def run(args: TrainArgs) -> int:
     raise UsageError(f"--init-from: no checkpoints in {args.init_from}")
 
   agent_cfg = AgentConfig.from_dict(cfg)
-  env = mjx_envs.make(cfg["env"], backend=backend, native_threads=cfg["native_threads"])
+  try:
+    env = mjx_envs.make(cfg["env"], backend=backend, native_threads=cfg["native_threads"],
+                        **parse_overrides(cfg.get("env_set", ())))
+  except ValueError as e:
+    raise UsageError(f"--env-set: {e}") from None
   try:
     mesh = sharding.make_mesh(args.devices)
     agent = DDPGHER(env, agent_cfg, mesh)
@@ -189,6 +200,7 @@ def run(args: TrainArgs) -> int:
     print("\ninterrupt: finishing this epoch, then checkpointing (Ctrl-C again to abort)",
           file=sys.stderr)
   previous = signal.signal(signal.SIGINT, on_sigint)
+  previous_term = signal.signal(signal.SIGTERM, on_sigint)  # batch schedulers send SIGTERM
 
   print(f"{cfg['env']} on {backend} ({sharding.n_shards(mesh)} x "
         f"{jax.devices()[0].device_kind}): {n_epochs} epochs of "
@@ -213,11 +225,15 @@ def run(args: TrainArgs) -> int:
       print(progress_line(row, n_epochs, n_epochs * steps_per_epoch), file=sys.stderr)
       if epoch % cfg["checkpoint_every"] == 0 or epoch == n_epochs:
         checkpoint.save(mgr, epoch, ts)
+      if args.time_limit_s and time.perf_counter() - t_start >= args.time_limit_s:
+        print(f"time limit of {args.time_limit_s:.0f} s reached", file=sys.stderr)
+        stop["asked"] = True
     if stop["asked"] and mgr.latest_step() != epoch:
       checkpoint.save(mgr, epoch, ts)
       print(f"checkpointed epoch {epoch} in {run_dir}; continue with --resume", file=sys.stderr)
   finally:
     signal.signal(signal.SIGINT, previous)
+    signal.signal(signal.SIGTERM, previous_term)
     log.close()
   return 0
 

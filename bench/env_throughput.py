@@ -9,8 +9,9 @@ with uniform random actions), runs it once to warm up, then repeats it for about
 
 from __future__ import annotations
 
-import ast
+import contextlib
 import dataclasses
+import fcntl
 import json
 import sys
 import time
@@ -22,6 +23,7 @@ import tyro
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 import mjx_envs  # noqa: E402
+from mjx_envs.config import parse_overrides  # noqa: E402
 
 
 @dataclasses.dataclass
@@ -42,16 +44,23 @@ class Args:
   """Print the rows as JSON instead of a table."""
   set: tuple[str, ...] = ()
   """Config overrides KEY=VALUE (Python literals), e.g. --set n_substeps=5 physics_timestep=0.0092."""
+  measure_lock: str | None = None
+  """A file that serialises the timed part across processes sharing it, so that several
+  variants compile in parallel but are timed one at a time on the same device."""
 
 
-def parse_overrides(pairs) -> dict:
-  out = {}
-  for p in pairs:
-    if "=" not in p:
-      raise SystemExit(f"--set expects KEY=VALUE, got {p!r}")
-    k, v = p.split("=", 1)
-    out[k] = ast.literal_eval(v)
-  return out
+@contextlib.contextmanager
+def exclusive(lock_path: str | None):
+  """Hold an exclusive lock on lock_path (no-op for None) while timing."""
+  if lock_path is None:
+    yield
+    return
+  with open(lock_path, "a") as f:
+    fcntl.flock(f, fcntl.LOCK_EX)
+    try:
+      yield
+    finally:
+      fcntl.flock(f, fcntl.LOCK_UN)
 
 
 def rollout_fn(env, batch: int, steps: int):
@@ -72,22 +81,23 @@ def rollout_fn(env, batch: int, steps: int):
 
 
 def measure(env, batch: int, seconds: float, steps: int | None = None,
-            overrides: dict | None = None) -> dict:
+            overrides: dict | None = None, lock_path: str | None = None) -> dict:
   steps = steps or env.episode_length
   fn = rollout_fn(env, batch, steps)
   key = jax.random.PRNGKey(0)
   t0 = time.perf_counter()
   compiled = jax.jit(fn).lower(key).compile()
   compile_s = time.perf_counter() - t0
-  jax.block_until_ready(compiled(key))  # warm-up
-  episodes, t0 = 0, time.perf_counter()
-  while True:
-    key, sub = jax.random.split(key)
-    jax.block_until_ready(compiled(sub))
-    episodes += 1
-    elapsed = time.perf_counter() - t0
-    if elapsed >= seconds:
-      break
+  with exclusive(lock_path):
+    jax.block_until_ready(compiled(key))  # warm-up
+    episodes, t0 = 0, time.perf_counter()
+    while True:
+      key, sub = jax.random.split(key)
+      jax.block_until_ready(compiled(sub))
+      episodes += 1
+      elapsed = time.perf_counter() - t0
+      if elapsed >= seconds:
+        break
   device = jax.devices()[0]
   stats = device.memory_stats() or {}
   return {
@@ -105,7 +115,7 @@ def main(args: Args) -> None:
                       **overrides)
   rows = []
   for b in args.batch:
-    rows.append(measure(env, b, args.seconds, args.steps, overrides))
+    rows.append(measure(env, b, args.seconds, args.steps, overrides, args.measure_lock))
     if not args.json:
       print(f"  measured batch {b}: {rows[-1]['env_steps_per_s']:,.0f} env steps/s",
             file=sys.stderr)

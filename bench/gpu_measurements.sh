@@ -1,37 +1,103 @@
 #!/usr/bin/env bash
-# The GPU measurements of BENCHMARKS.md still to be made, in one go; logs under ${OUT:-bench_out}/.
-#   bash bench/gpu_measurements.sh [env|train|push|eval|all]
-# env:   MJX env throughput of wall at 4096 / 8192 / 16384 envs and the scene variants;
-# train: bench/train_throughput.py with the mjx training defaults;
-# push:  a Push learning run with the mjx defaults, cut at PUSH_SECONDS (default 300);
-# eval:  500,000 eval episodes of that Push run (the sweep timing).
+# The GPU measurements of BENCHMARKS.md and RESULTS.md; logs flat under ${OUT:-bench_out}/.
+#   bash bench/gpu_measurements.sh PART...      (PART: variants train push wall eval)
+# variants: MJX physics of wall for several scene/solver settings and a phase profile, all
+#           compiled in parallel processes and timed one at a time (bench --measure-lock);
+# train:    bench/train_throughput.py with the mjx training defaults;
+# push:     a Push run with the mjx defaults for PUSH_SECONDS of training (default 330);
+# wall:     a Wall run with the mjx defaults for WALL_SECONDS of training (default 400);
+# eval:     500,000 eval episodes of the Wall run (the sweep timing).
+# A training part written bg:push (or bg:wall) compiles while the following parts run, is
+# paused (SIGSTOP) from the end of its compile until they finish, then trains for its SECONDS
+# and is interrupted (SIGINT: it checkpoints); the parts
+# timed meanwhile have the GPU alone. The part `resume` does that at its place in the list
+# (e.g. bg:wall train resume eval); otherwise it happens after the last part.
+# Run directories live under RUNS (default /tmp/runs): checkpoints hold the replay and are big.
 set -uo pipefail
 out="${OUT:-bench_out}"
-mkdir -p "$out"
-what="${1:-all}"
-export PYTHONUNBUFFERED=1
-nvidia-smi --query-gpu=name,memory.total --format=csv,noheader | tee "$out/gpu.txt"
+runs="${RUNS:-/tmp/runs}"
+mkdir -p "$out" "$runs"
+export PYTHONUNBUFFERED=1 XLA_PYTHON_CLIENT_PREALLOCATE=false
+nvidia-smi --query-gpu=name,memory.total --format=csv,noheader | tee -a "$out/gpu.txt"
+quiet() { grep -v -i "import warp\|mujoco_warp"; }
+finish_training() {
+  tr '\r' '\n' < "$out/$1.log" | tail -3
+  cp "$runs/$1/metrics.csv" "$out/${1}_metrics.csv"
+  cp "$runs/$1/config.json" "$out/${1}_config.json"
+}
+bg_tasks=()
+bg_secs=()
+resume_bg() {  # resume the paused trainings, let each train its seconds, wait for them
+  for i in "${!bg_tasks[@]}"; do
+    task=${bg_tasks[$i]}
+    echo "== resume $task $(date -u +%FT%TZ)" | tee -a "$out/gpu.txt"
+    pkill -CONT -f "train.py --env $task"
+    ( sleep "${bg_secs[$i]}"; pkill -INT -f "train.py --env $task" ) &
+  done
+  wait
+  for task in "${bg_tasks[@]}"; do finish_training "$task"; done
+  bg_tasks=(); bg_secs=()
+}
 
-if [[ $what == env || $what == all ]]; then
-  B="python3 bench/env_throughput.py --env wall --backend mjx --seconds 6 --json"
-  {
-    $B --batch 4096 8192 16384
-    $B --batch 16384 --set max_contact_points=12
-    $B --batch 16384 --set solver_iterations=3 ls_iterations=4
-    $B --batch 16384 --set n_substeps=6 physics_timestep=0.0076666667
-  } 2>&1 | grep -v -i warp | tee "$out/env_variants.json"
-fi
-if [[ $what == train || $what == all ]]; then
-  python3 bench/train_throughput.py --env wall --backend mjx --num-envs 1024 \
-    --batch-size 8192 --n-batches 200 --buffer-size 10000000 --json 2>&1 | grep -v -i warp \
-    | tee "$out/train_throughput.json"
-fi
-if [[ $what == push || $what == all ]]; then
-  timeout "${PUSH_SECONDS:-300}" python3 train.py --env push --total-steps 20000000 \
-    --out "$out/push" --checkpoint-every 2 2>&1 | grep -v -i warp | tee "$out/push.log"
-fi
-if [[ $what == eval || $what == all ]]; then
-  python3 eval.py "$out/push" --episodes 500000 --record-steps 2000 --chunk 16384 \
-    --out "$out/push_eval" 2>&1 | grep -v -i warp | tr '\r' '\n' | tail -12 \
-    | tee "$out/eval.log"
-fi
+for part in "$@"; do
+  echo "== $part $(date -u +%FT%TZ)" | tee -a "$out/gpu.txt"
+  case $part in
+  variants)
+    lock="$out/.lock"; : > "$lock"
+    E="python3 bench/env_throughput.py --env wall --backend mjx --seconds 6 --json --measure-lock $lock"
+    P="python3 bench/physics_phases.py --env wall --batch 8192 --json --measure-lock $lock"
+    fast="n_substeps=6 physics_timestep=0.0076666667 solver_iterations=3 ls_iterations=4 integrator=euler"
+    pids=()
+    i=0
+    for cmd in \
+        "$E --batch 8192 16384" \
+        "$E --batch 8192 --set solver_iterations=3 ls_iterations=4" \
+        "$E --batch 8192 --set n_substeps=6 physics_timestep=0.0076666667" \
+        "$E --batch 8192 --set integrator=euler" \
+        "$E --batch 8192 --set max_contact_points=12" \
+        "$E --batch 8192 --set solver_tolerance=1e-5" \
+        "$E --batch 8192 16384 --set $fast" \
+        "$P" \
+        "$P --set $fast"; do
+      ( $cmd 2>&1 | quiet > "$runs/variant_$i.log" ) &
+      pids+=($!); i=$((i + 1))
+    done
+    wait "${pids[@]}"
+    for f in "$runs"/variant_*.log; do echo "### $f"; cat "$f"; done > "$out/variants.log"
+    ;;
+  train)
+    python3 bench/train_throughput.py --env wall --backend mjx --num-envs 1024 \
+      --batch-size 8192 --n-batches 200 --buffer-size 10000000 --json 2>&1 | quiet \
+      | tee "$out/train_throughput.json"
+    ;;
+  push|wall|bg:push|bg:wall)
+    task=${part#bg:}
+    secs_var="${task^^}_SECONDS"; default_secs=$([[ $task == push ]] && echo 330 || echo 400)
+    rm -rf "$runs/$task"
+    secs="${!secs_var:-$default_secs}"
+    limit=$([[ $part == bg:* ]] && echo 0 || echo "$secs")  # bg: interrupted $secs after resuming
+    python3 train.py --env "$task" --total-steps 100000000 --out "$runs/$task" \
+      --checkpoint-every 1000 --time-limit-s "$limit" ${TRAIN_ARGS:-} > "$out/$task.log" 2>&1 &
+    if [[ $part == bg:* ]]; then
+      bg_secs+=("$secs")
+      until grep -q "compiled the epoch program" "$out/$task.log" 2>/dev/null; do
+        sleep 0.2; kill -0 $! 2>/dev/null || break
+      done
+      pkill -STOP -f "train.py --env $task" && echo "$task paused after compile" >> "$out/gpu.txt"
+      bg_tasks+=("$task")
+      continue
+    fi
+    wait $!
+    finish_training "$task"
+    ;;
+  eval)
+    python3 eval.py "$runs/wall" --episodes 500000 --record-steps 2000 --chunk 16384 \
+      --out "$runs/wall_eval" 2>&1 | quiet | tr '\r' '\n' | tail -15 | tee "$out/eval.log"
+    cp "$runs/wall_eval/summary.csv" "$out/wall_eval_summary.csv" 2>/dev/null
+    ;;
+  resume) resume_bg ;;
+  *) echo "unknown part $part" ;;
+  esac
+done
+
+resume_bg

@@ -29,6 +29,7 @@ from agents.config import AgentConfig  # noqa: E402
 from agents.rollout import rollout  # noqa: E402
 from agents.training import DDPGHER  # noqa: E402
 from env_throughput import rollout_fn  # noqa: E402
+from mjx_envs.config import parse_overrides  # noqa: E402
 
 
 @dataclasses.dataclass
@@ -49,6 +50,8 @@ class Args:
   """Approximate measuring time per phase."""
   json: bool = False
   """Print one JSON object instead of a table."""
+  set: tuple[str, ...] = ()
+  """Env config overrides KEY=VALUE, as train.py's --env-set."""
 
 
 def timed(fn, *args, seconds: float):
@@ -67,7 +70,7 @@ def timed(fn, *args, seconds: float):
 
 
 def main(args: Args) -> dict:
-  env = mjx_envs.make(args.env, backend=args.backend)
+  env = mjx_envs.make(args.env, backend=args.backend, **parse_overrides(args.set))
   cfg = AgentConfig(num_envs=args.num_envs, num_test_envs=1, n_batches=args.n_batches,
                     batch_size=args.batch_size, buffer_size=args.buffer_size)
   agent = DDPGHER(env, cfg)

@@ -6,10 +6,15 @@ gripper's start position and whose z is height above the floor (table top at 0.4
 
 from __future__ import annotations
 
+import ast
 import dataclasses
 from typing import Any
 
 Vec3 = tuple[float, float, float]
+
+
+_SOLVERS = ("newton", "cg")
+_INTEGRATORS = ("implicitfast", "euler")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -28,6 +33,12 @@ class TaskConfig:
   """Constraint solver iterations (Newton)."""
   ls_iterations: int = 8
   """Line-search iterations of the solver."""
+  solver_tolerance: float = 1e-8
+  """Solver stops early once the cost improvement falls below this (MJX: all envs of a batch)."""
+  solver: str = "newton"
+  """Constraint solver: newton | cg."""
+  integrator: str = "implicitfast"
+  """Integrator: implicitfast | euler."""
   max_contact_points: int = -1
   """MJX only: keep at most this many contacts per contact dimension (the deepest); -1 keeps
   all. Native MuJoCo always keeps every contact."""
@@ -94,9 +105,12 @@ class TaskConfig:
     for name in ("episode_length", "n_substeps", "solver_iterations", "ls_iterations"):
       if getattr(self, name) < 1:
         raise ValueError(f"{name} must be >= 1, got {getattr(self, name)}")
-    for name in ("physics_timestep", "distance_threshold", "max_grip_delta"):
+    for name in ("physics_timestep", "distance_threshold", "max_grip_delta", "solver_tolerance"):
       if not getattr(self, name) > 0:
         raise ValueError(f"{name} must be > 0, got {getattr(self, name)}")
+    for name, allowed in (("solver", _SOLVERS), ("integrator", _INTEGRATORS)):
+      if getattr(self, name) not in allowed:
+        raise ValueError(f"{name} must be one of {sorted(allowed)}, got {getattr(self, name)!r}")
     if any(lo > hi for lo, hi in zip(self.workspace_low, self.workspace_high)):
       raise ValueError(f"workspace_low {self.workspace_low} exceeds workspace_high "
                        f"{self.workspace_high}")
@@ -189,3 +203,19 @@ def default_config(name: str) -> TaskConfig:
   if name not in DEFAULT_CONFIGS:
     raise ValueError(f"unknown env {name!r}; valid names: {', '.join(DEFAULT_CONFIGS)}")
   return DEFAULT_CONFIGS[name]()
+
+
+def parse_overrides(pairs) -> dict:
+  """["KEY=VALUE", ...] -> {KEY: VALUE}; values are Python literals, bare words are strings.
+
+  Keys are checked when the config is built (TaskConfig.replace)."""
+  out = {}
+  for p in pairs:
+    if "=" not in p:
+      raise ValueError(f"expected KEY=VALUE, got {p!r}")
+    k, v = p.split("=", 1)
+    try:
+      out[k] = ast.literal_eval(v)
+    except (ValueError, SyntaxError):
+      out[k] = v  # a bare word: a string option such as integrator=euler
+  return out

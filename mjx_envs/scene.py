@@ -62,6 +62,10 @@ def _apply_config(m: mujoco.MjModel, cfg: TaskConfig) -> None:
   m.opt.timestep = cfg.physics_timestep
   m.opt.iterations = cfg.solver_iterations
   m.opt.ls_iterations = cfg.ls_iterations
+  m.opt.tolerance = cfg.solver_tolerance
+  m.opt.solver = {"newton": mujoco.mjtSolver.mjSOL_NEWTON, "cg": mujoco.mjtSolver.mjSOL_CG}[cfg.solver]
+  m.opt.integrator = {"implicitfast": mujoco.mjtIntegrator.mjINT_IMPLICITFAST,
+                      "euler": mujoco.mjtIntegrator.mjINT_EULER}[cfg.integrator]
   for i in range(m.npair):
     name = m.pair(i).name
     if not name.startswith("box_"):
