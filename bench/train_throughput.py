@@ -99,10 +99,16 @@ def main(args: Args) -> dict:
   ts = ts.replace(replay=replay.insert(ts.replay, episodes))
   def updates(ts):
     ts, m = jax.lax.scan(agent.update, ts, jax.random.split(ts.key, args.n_batches))
-    return ts.critic_params, m["critic_loss"].mean()
+    # everything the update writes, or XLA drops the actor's half as dead code
+    return (ts.actor_params, ts.critic_params, ts.actor_opt, ts.critic_opt,
+            m["critic_loss"].mean(), m["actor_loss"].mean())
   _, t_update = timed(updates, ts, seconds=args.seconds)
 
-  compile_s, t_cycle = timed(lambda ts: agent.cycle(ts)[1], ts, seconds=args.seconds)
+  def cycle(ts):  # all but the replay (returning it would add a copy of the buffer)
+    ts, m = agent.cycle(ts)
+    return (ts.actor_params, ts.critic_params, ts.target_actor_params,
+            ts.target_critic_params, ts.actor_opt, ts.critic_opt, ts.norm_o, ts.norm_g, m)
+  compile_s, t_cycle = timed(cycle, ts, seconds=args.seconds)
   stats = jax.devices()[0].memory_stats() or {}
   t_policy = max(t_collect - t_physics, 0.0)
   phases = {"physics": t_physics, "policy": t_policy, "replay": t_replay, "update": t_update}
