@@ -124,17 +124,19 @@ def evaluate(args: EvalArgs) -> int:
   record = min(args.record_steps, args.episodes)
   print(f"eval {env.name} (epoch {epoch}) on {env.backend}: {args.episodes:,} episodes in "
         f"chunks of {min(chunk, args.episodes)} -> {out}", file=sys.stderr)
-  t0 = time.perf_counter()
+  timing = {}
 
   def progress(done, total):
-    rate = done / max(time.perf_counter() - t0, 1e-9)
+    rate = done / max(time.perf_counter() - timing["start"], 1e-9)
     print(f"\r  {done:,}/{total:,} episodes  {rate:,.0f} episodes/s  "
           f"ETA {(total - done) / max(rate, 1e-9):.0f} s", end="", file=sys.stderr)
 
   cols, records = sweep.sweep(env, agent.actor, ts.actor_params, ts.norm_o, ts.norm_g,
                               args.episodes, chunk, jax.random.PRNGKey(args.seed), record,
-                              agent.cfg.norm_clip, progress, mesh)
-  print(file=sys.stderr)
+                              agent.cfg.norm_clip, progress, mesh, timing)
+  print(f"\ncompiled in {timing['compile_s']:.1f} s; {args.episodes:,} episodes in "
+        f"{timing['sweep_s']:.1f} s after compile "
+        f"({args.episodes / timing['sweep_s']:,.0f} episodes/s)", file=sys.stderr)
   tables.write_parquet(cols, out / "episodes.parquet")
   table = tables.read_parquet(out / "episodes.parquet")
   rows = tables.write_summary(table, out / "summary.csv")

@@ -3,7 +3,8 @@
 #   bash bench/gpu_measurements.sh PART...      (PART: variants train push wall eval)
 # variants: MJX physics of wall for several scene/solver settings and a phase profile, all
 #           compiled in parallel processes and timed one at a time (bench --measure-lock);
-# train:    bench/train_throughput.py with the mjx training defaults;
+# train:    bench/train_throughput.py --update-only at batch 8192 and 32768 (train_full: every
+#           phase of a cycle with the mjx training defaults);
 # push:     a Push run with the mjx defaults for PUSH_SECONDS of training (default 330);
 # wall:     a Wall run with the mjx defaults for WALL_SECONDS of training (default 400);
 # eval:     500,000 eval episodes of the Wall run (the sweep timing).
@@ -46,29 +47,33 @@ for part in "$@"; do
     lock="$out/.lock"; : > "$lock"
     E="python3 bench/env_throughput.py --env wall --backend mjx --seconds 6 --json --measure-lock $lock"
     P="python3 bench/physics_phases.py --env wall --batch 8192 --json --measure-lock $lock"
-    fast="n_substeps=6 physics_timestep=0.0076666667 solver_iterations=3 ls_iterations=4 integrator=euler"
+    old="n_substeps=10 physics_timestep=0.0046 solver_iterations=6 ls_iterations=8 integrator=implicitfast"
     pids=()
     i=0
     for cmd in \
-        "$E --batch 8192 16384" \
-        "$E --batch 8192 --set solver_iterations=3 ls_iterations=4" \
-        "$E --batch 8192 --set n_substeps=6 physics_timestep=0.0076666667" \
-        "$E --batch 8192 --set integrator=euler" \
-        "$E --batch 8192 --set max_contact_points=12" \
-        "$E --batch 8192 --set solver_tolerance=1e-5" \
-        "$E --batch 8192 16384 --set $fast" \
-        "$P" \
-        "$P --set $fast"; do
+        "$E --batch 8192 16384 --set $old" \
+        "$E --batch 8192 16384 32768" \
+        "$E --batch 16384 --set max_contact_points=12" \
+        "$E --batch 16384 --set n_substeps=10 physics_timestep=0.0046" \
+        "$E --batch 16384 --set solver_iterations=6 ls_iterations=8" \
+        "$P --set $old" \
+        "$P"; do
       ( $cmd 2>&1 | quiet > "$runs/variant_$i.log" ) &
       pids+=($!); i=$((i + 1))
     done
     wait "${pids[@]}"
     for f in "$runs"/variant_*.log; do echo "### $f"; cat "$f"; done > "$out/variants.log"
     ;;
-  train)
+  train)  # gradient steps alone (no env program to compile), at two batch sizes
+    for b in 8192 32768; do
+      python3 bench/train_throughput.py --env wall --backend mjx --update-only --num-envs 1024 \
+        --batch-size $b --n-batches 200 --buffer-size 10000000 --seconds 3 --json 2>&1 | quiet
+    done | tee "$out/train_throughput.json"
+    ;;
+  train_full)  # every phase of a cycle with the mjx training defaults
     python3 bench/train_throughput.py --env wall --backend mjx --num-envs 1024 \
       --batch-size 8192 --n-batches 200 --buffer-size 10000000 --json 2>&1 | quiet \
-      | tee "$out/train_throughput.json"
+      | tee "$out/train_throughput_full.json"
     ;;
   push|wall|bg:push|bg:wall)
     task=${part#bg:}
@@ -92,7 +97,8 @@ for part in "$@"; do
     ;;
   eval)
     python3 eval.py "$runs/wall" --episodes 500000 --record-steps 2000 --chunk 16384 \
-      --out "$runs/wall_eval" 2>&1 | quiet | tr '\r' '\n' | tail -15 | tee "$out/eval.log"
+      --out "$runs/wall_eval" > "$out/eval.log" 2>&1
+    tr '\r' '\n' < "$out/eval.log" | tail -12
     cp "$runs/wall_eval/summary.csv" "$out/wall_eval_summary.csv" 2>/dev/null
     ;;
   resume) resume_bg ;;

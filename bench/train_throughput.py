@@ -52,6 +52,9 @@ class Args:
   """Print one JSON object instead of a table."""
   set: tuple[str, ...] = ()
   """Env config overrides KEY=VALUE, as train.py's --env-set."""
+  update_only: bool = False
+  """Time only the gradient steps, on a replay of random episodes (no env program to compile):
+  grad_steps_per_s, samples_per_s, compile_s (of the n_batches steps), peak memory."""
 
 
 def timed(fn, *args, seconds: float):
@@ -69,6 +72,46 @@ def timed(fn, *args, seconds: float):
   return compile_s, (time.perf_counter() - t0) / n
 
 
+def updates_fn(agent, n_batches: int):
+  def updates(ts):
+    ts, m = jax.lax.scan(agent.update, ts, jax.random.split(ts.key, n_batches))
+    # everything the update writes, or XLA drops the actor's half as dead code
+    return (ts.actor_params, ts.critic_params, ts.actor_opt, ts.critic_opt,
+            m["critic_loss"].mean(), m["actor_loss"].mean())
+  return updates
+
+
+def update_only(agent, ts, args: Args) -> dict:
+  env, T = agent.env, agent.env.episode_length
+  n = min(agent.capacity, max(args.num_envs, args.batch_size // T + 1))
+  k = jax.random.split(jax.random.PRNGKey(2), 4)
+  episodes = replay.Episodes(
+      obs=jax.random.normal(k[0], (n, T + 1, env.observation_size)),
+      ag=jax.random.normal(k[1], (n, T + 1, env.goal_size)),
+      g=jax.random.normal(k[2], (n, env.goal_size)),
+      u=jax.random.uniform(k[3], (n, T, env.action_size), minval=-1, maxval=1))
+  ts = ts.replace(replay=replay.insert(ts.replay, episodes))
+  compile_s, t_update = timed(updates_fn(agent, args.n_batches), ts, seconds=args.seconds)
+  stats = jax.devices()[0].memory_stats() or {}
+  return {
+      "env": args.env, "backend": env.backend, "device": jax.devices()[0].device_kind,
+      "num_envs": args.num_envs, "batch_size": args.batch_size, "n_batches": args.n_batches,
+      "compile_s": round(compile_s, 2), "collect_env_steps_per_s": None,
+      "grad_steps_per_s": round(args.n_batches / t_update, 1),
+      "samples_per_s": round(args.n_batches * args.batch_size / t_update, 1),
+      "end_to_end_env_steps_per_s": None, "peak_memory_bytes": stats.get("peak_bytes_in_use"),
+  }
+
+
+def report(args: Args, result: dict) -> dict:
+  if args.json:
+    print(json.dumps(result))
+  else:
+    for k, v in result.items():
+      print(f"{k:<28} {v}")
+  return result
+
+
 def main(args: Args) -> dict:
   env = mjx_envs.make(args.env, backend=args.backend, **parse_overrides(args.set))
   cfg = AgentConfig(num_envs=args.num_envs, num_test_envs=1, n_batches=args.n_batches,
@@ -77,6 +120,8 @@ def main(args: Args) -> dict:
   ts = agent.init(jax.random.PRNGKey(0))
   T = env.episode_length
   steps_per_cycle = args.num_envs * T
+  if args.update_only:
+    return report(args, update_only(agent, ts, args))
 
   physics = rollout_fn(env, args.num_envs, T)
   _, t_physics = timed(physics, jax.random.PRNGKey(1), seconds=args.seconds)
@@ -97,12 +142,7 @@ def main(args: Args) -> dict:
   _, t_replay = timed(store_and_sample, ts, episodes, seconds=args.seconds)
 
   ts = ts.replace(replay=replay.insert(ts.replay, episodes))
-  def updates(ts):
-    ts, m = jax.lax.scan(agent.update, ts, jax.random.split(ts.key, args.n_batches))
-    # everything the update writes, or XLA drops the actor's half as dead code
-    return (ts.actor_params, ts.critic_params, ts.actor_opt, ts.critic_opt,
-            m["critic_loss"].mean(), m["actor_loss"].mean())
-  _, t_update = timed(updates, ts, seconds=args.seconds)
+  _, t_update = timed(updates_fn(agent, args.n_batches), ts, seconds=args.seconds)
 
   def cycle(ts):  # all but the replay (returning it would add a copy of the buffer)
     ts, m = agent.cycle(ts)
@@ -125,12 +165,7 @@ def main(args: Args) -> dict:
       "peak_memory_bytes": stats.get("peak_bytes_in_use"),
       "share": {k: round(v / total, 3) for k, v in phases.items()},
   }
-  if args.json:
-    print(json.dumps(result))
-  else:
-    for k, v in result.items():
-      print(f"{k:<28} {v}")
-  return result
+  return report(args, result)
 
 
 if __name__ == "__main__":

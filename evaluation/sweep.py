@@ -2,6 +2,9 @@
 
 from __future__ import annotations
 
+import concurrent.futures
+import time
+
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -53,9 +56,11 @@ def make_chunk_fn(env, actor, chunk: int, norm_clip: float = 5.0, record: bool =
 
 
 def sweep(env, actor, params, norm_o, norm_g, episodes: int, chunk: int, key, record_steps: int,
-          norm_clip: float = 5.0, progress=None, mesh=None):
+          norm_clip: float = 5.0, progress=None, mesh=None, timing: dict | None = None):
   """Columns of `episodes` episodes (numpy), and per-step records of the first record_steps.
-  With a mesh, each chunk's episodes are sharded over its devices."""
+  With a mesh, each chunk's episodes are sharded over its devices. `timing`, if given, gets
+  compile_s and sweep_s (the episodes after compile, host transfers included)."""
+  timing = {} if timing is None else timing
   from agents import sharding
   shards = sharding.n_shards(mesh)
   chunk = max(1, min(chunk, episodes))
@@ -64,9 +69,15 @@ def sweep(env, actor, params, norm_o, norm_g, episodes: int, chunk: int, key, re
   if mesh is not None:  # the weights on every device of the mesh
     replicated = jax.sharding.NamedSharding(mesh, jax.sharding.PartitionSpec())
     params, norm_o, norm_g = jax.device_put((params, norm_o, norm_g), replicated)
-  run = jax.jit(make_chunk_fn(env, actor, chunk, norm_clip, record=False, constrain=constrain))
-  run_rec = jax.jit(make_chunk_fn(env, actor, chunk, norm_clip, record=True,
-                                  constrain=constrain)) if record_steps > 0 else None
+  fns = [jax.jit(make_chunk_fn(env, actor, chunk, norm_clip, record=rec, constrain=constrain))
+         for rec in ([False, True] if record_steps > 0 else [False])]
+  # compiled ahead, side by side (XLA compiles release the GIL), so the sweep is timed alone
+  t0 = time.perf_counter()
+  with concurrent.futures.ThreadPoolExecutor(len(fns)) as pool:
+    compiled = list(pool.map(lambda f: f.lower(params, norm_o, norm_g, key).compile(), fns))
+  timing["compile_s"] = time.perf_counter() - t0
+  run, run_rec = compiled[0], (compiled[1] if len(compiled) > 1 else None)
+  t0 = timing["start"] = time.perf_counter()
   cols, recs, done = [], [], 0
   while done < episodes:
     key, sub = jax.random.split(key)
@@ -80,6 +91,7 @@ def sweep(env, actor, params, norm_o, norm_g, episodes: int, chunk: int, key, re
     done += take
     if progress is not None:
       progress(done, episodes)
+  timing["sweep_s"] = time.perf_counter() - t0
   columns = {k: np.concatenate([c[k] for c in cols]) for k in cols[0]}
   columns["episode"] = np.arange(episodes)
   records = {k: np.concatenate([r[k] for r in recs]) for k in recs[0]} if recs else None

@@ -14,7 +14,7 @@ Vec3 = tuple[float, float, float]
 
 
 _SOLVERS = ("newton", "cg")
-_INTEGRATORS = ("implicitfast", "euler")
+_INTEGRATORS = ("euler", "implicitfast")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -25,20 +25,20 @@ class TaskConfig:
   """MJCF file under mjx_envs/assets/."""
   episode_length: int = 60
   """Env steps per episode (60 for the paper's tasks, 50 for the Fetch tasks)."""
-  physics_timestep: float = 0.0046
+  physics_timestep: float = 0.046 / 6
   """MuJoCo timestep; env dt = physics_timestep * n_substeps (0.046 s for the paper)."""
-  n_substeps: int = 10
-  """Physics steps per env step."""
-  solver_iterations: int = 6
-  """Constraint solver iterations (Newton)."""
-  ls_iterations: int = 8
+  n_substeps: int = 6
+  """Physics steps per env step (6 and 10 keep the punch; 5 and 8 lose it: BENCHMARKS.md)."""
+  solver_iterations: int = 3
+  """Constraint solver iterations."""
+  ls_iterations: int = 4
   """Line-search iterations of the solver."""
   solver_tolerance: float = 1e-8
   """Solver stops early once the cost improvement falls below this (MJX: all envs of a batch)."""
   solver: str = "newton"
   """Constraint solver: newton | cg."""
-  integrator: str = "implicitfast"
-  """Integrator: implicitfast | euler."""
+  integrator: str = "euler"
+  """Integrator: euler | implicitfast."""
   max_contact_points: int = -1
   """MJX only: keep at most this many contacts per contact dimension (the deepest); -1 keeps
   all. Native MuJoCo always keeps every contact."""
@@ -130,8 +130,10 @@ class TaskConfig:
 
 
 _PAPER = dict(scene="wall.xml")
+# the Fetch tasks keep the physics their recorded results (RESULTS.md) were trained with
 _FETCH = dict(
-    episode_length=50, physics_timestep=0.004, n_substeps=10, gripper_height=0.135,
+    episode_length=50, physics_timestep=0.004, n_substeps=10, solver_iterations=6,
+    ls_iterations=8, integrator="implicitfast", gripper_height=0.135,
     workspace_low=(-0.35, -0.40, 0.40), workspace_high=(0.30, 0.40, 0.90),
     target_center=(0.0, 0.0, 0.0), box_solref=(0.02, 1.0),
     box_solimp=(0.9, 0.95, 0.001, 0.5, 2.0))

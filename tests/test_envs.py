@@ -236,3 +236,25 @@ def test_native_step_is_deterministic():
   s1, s2 = step(state, a), step(state, a)
   for x, y in zip(jax.tree.leaves(s1), jax.tree.leaves(s2)):
     np.testing.assert_array_equal(np.asarray(x), np.asarray(y))
+
+
+def test_solver_and_integrator_options_reach_the_model_and_bad_ones_fail():
+  m = mjx_envs.make("wall", backend="native", integrator="implicitfast", solver="cg",
+                    solver_iterations=5, solver_tolerance=1e-6).mj_model
+  assert m.opt.integrator == mujoco.mjtIntegrator.mjINT_IMPLICITFAST
+  assert m.opt.solver == mujoco.mjtSolver.mjSOL_CG
+  assert m.opt.iterations == 5 and m.opt.tolerance == pytest.approx(1e-6)
+  assert mjx_envs.make("wall", backend="native").mj_model.opt.integrator == \
+      mujoco.mjtIntegrator.mjINT_EULER
+  with pytest.raises(ValueError, match="integrator must be one of"):
+    mjx_envs.make("wall", integrator="rk5")
+  with pytest.raises(ValueError, match="solver must be one of"):
+    mjx_envs.make("wall", solver="pgs")
+
+
+def test_parse_overrides_reads_literals_and_bare_words():
+  from mjx_envs.config import parse_overrides
+  assert parse_overrides(["n_substeps=6", "box_solref=(0.02,0.25)", "integrator=euler"]) == {
+      "n_substeps": 6, "box_solref": (0.02, 0.25), "integrator": "euler"}
+  with pytest.raises(ValueError, match="KEY=VALUE"):
+    parse_overrides(["n_substeps"])

@@ -5,7 +5,7 @@
      World frame: x, y origin at the gripper's start position, z up, table top at z = 0.4. -->
 <mujoco model="fetch_table">
   <compiler angle="radian" autolimits="true"/>
-  <option timestep="0.0046" iterations="6" ls_iterations="8" integrator="implicitfast"
+  <option timestep="0.0076666667" iterations="3" ls_iterations="4" integrator="Euler"
           cone="pyramidal" solver="Newton">
     <flag warmstart="enable"/>
   </option>
