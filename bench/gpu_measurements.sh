@@ -7,7 +7,7 @@
 #           phase of a cycle with the mjx training defaults);
 # push:     a Push run with the mjx defaults for PUSH_SECONDS of training (default 330);
 # wall:     a Wall run with the mjx defaults for WALL_SECONDS of training (default 400);
-# eval:     500,000 eval episodes of the Wall run (the sweep timing).
+# eval:     500,000 eval episodes of the Wall run, or of EVAL_RUN (the sweep timing).
 # A training part written bg:push (or bg:wall) compiles while the following parts run, is
 # paused (SIGSTOP) from the end of its compile until they finish, then trains for its SECONDS
 # and is interrupted (SIGINT: it checkpoints); the parts
@@ -96,7 +96,7 @@ for part in "$@"; do
     finish_training "$task"
     ;;
   eval)
-    python3 eval.py "$runs/wall" --episodes 500000 --record-steps 2000 --chunk 16384 \
+    python3 eval.py "${EVAL_RUN:-$runs/wall}" --episodes 500000 --record-steps 2000 --chunk 16384 \
       --out "$runs/wall_eval" > "$out/eval.log" 2>&1
     tr '\r' '\n' < "$out/eval.log" | tail -12
     cp "$runs/wall_eval/summary.csv" "$out/wall_eval_summary.csv" 2>/dev/null

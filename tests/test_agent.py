@@ -192,10 +192,26 @@ def test_train_bad_arguments_give_one_line(tmp_path, capsys):
   (tmp_path / "taken").mkdir()
   (tmp_path / "taken" / "config.json").write_text("{}")
   assert train.main(_tiny_args(tmp_path / "taken")) == 2
+  assert train.main(_tiny_args(tmp_path / "c", env_set=("box_softness=1",))) == 2
   err = capsys.readouterr().err.strip().splitlines()
-  assert len(err) == 4 and all(line.startswith("train.py: error:") for line in err)
+  assert len(err) == 5 and all(line.startswith("train.py: error:") for line in err)
   assert "unknown env 'wal'" in err[0] and "larger than buffer_size" in err[1]
   assert "not a run directory" in err[2] and "already holds a run" in err[3]
+  assert "--env-set" in err[4] and "unknown config key" in err[4]
+
+
+def test_time_limit_stops_with_a_checkpoint_and_env_set_is_kept(tmp_path):
+  import json
+  import train
+  from agents import checkpoint
+  run = tmp_path / "limited"
+  # 50 epochs would run for long; a time limit of ~0 s stops after the first
+  args = _tiny_args(run, total_steps=5000, time_limit_s=1e-6,
+                    env_set=("n_substeps=8", "integrator=implicitfast"))
+  assert train.main(args) == 0
+  assert len(_rows(run)) == 1 and checkpoint.latest_epoch(run) == 1
+  saved = json.loads((run / "config.json").read_text())
+  assert saved["env_set"] == ["n_substeps=8", "integrator=implicitfast"]
 
 
 def test_epoch_is_traced_once_across_cycles_and_epochs():

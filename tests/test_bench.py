@@ -5,6 +5,8 @@ import json
 import sys
 from pathlib import Path
 
+import pytest
+
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "bench"))
 
 import env_throughput  # noqa: E402
@@ -31,3 +33,14 @@ def test_train_throughput_json_object(capsys):
     assert k in out
   assert out["grad_steps_per_s"] > 0 and out["end_to_end_env_steps_per_s"] > 0
   assert abs(sum(out["share"].values()) - 1.0) < 0.01
+
+
+def test_train_throughput_update_only_times_the_gradient_steps(capsys):
+  train_throughput.main(train_throughput.Args(env="reach", backend="native", num_envs=2,
+                                              batch_size=16, n_batches=2, buffer_size=500,
+                                              seconds=0.05, json=True, update_only=True,
+                                              set=("n_substeps=5",)))
+  out = json.loads(capsys.readouterr().out)
+  assert out["grad_steps_per_s"] > 0
+  assert out["samples_per_s"] == pytest.approx(out["grad_steps_per_s"] * 16, rel=0.01)
+  assert out["collect_env_steps_per_s"] is None and out["end_to_end_env_steps_per_s"] is None

@@ -138,3 +138,19 @@ def test_one_rendered_frame():
   renderer.close()
   assert len(frames) == 3 and frames[0].shape == (96, 128, 3)
   assert frames[0].std() > 5  # a scene, not a blank image
+
+
+def test_eval_of_a_run_uses_its_env_settings_and_reports_the_sweep_time(tmp_path, capsys):
+  import eval as evaluate
+  import train
+  run = tmp_path / "run"
+  assert train.main(train.TrainArgs(
+      env="push", backend="native", num_envs=2, total_steps=100, n_cycles=1, n_batches=2,
+      batch_size=32, buffer_size=1000, num_test_envs=2, out=str(run),
+      env_set=("n_substeps=8",))) == 0
+  env, _, _, epoch = evaluate.load_run(run, "native")
+  assert env.config.n_substeps == 8 and epoch == 1
+  assert evaluate.main([str(run), "--episodes", "6", "--record-steps", "2", "--chunk", "4",
+                        "--backend", "native"]) == 0
+  assert len(tables.read_parquet(run / "eval" / "episodes.parquet")["episode"]) == 6
+  assert "episodes in" in capsys.readouterr().err

@@ -14,11 +14,14 @@ from scripted import goto_action, native_env
 
 N_ENVS = 2
 N_STEPS = 14
-# Agreement over N_STEPS env steps of an approach-and-slow-push sequence (measured: grip
-# within 3 mm, box within 6 mm after a 10 cm push). The two backends differ
-# in float32 vs float64 arithmetic and in their solvers' arithmetic; the gripper's path
-# through the stiff weld amplifies that to a few millimetres.
-POS_TOL = 0.01
+# Agreement over N_STEPS env steps of an approach-and-slow-push sequence. The two backends
+# differ in float32 vs float64 arithmetic and in their solvers' arithmetic, which the
+# gripper's path through the stiff weld and the push amplify. Measured with the default
+# physics (6 substeps, Euler, 3 solver / 4 line-search iterations): grip within 2.6 mm,
+# box within 14 mm after a 10 cm push (with 6/8 iterations 10 mm; with the former 10
+# substeps of 4.6 ms and 6/8 iterations 6 mm).
+GRIP_TOL = 0.01
+BOX_TOL = 0.02
 
 
 @pytest.fixture(scope="module")
@@ -72,6 +75,6 @@ def test_mjx_and_native_agree_on_one_action_sequence(mjx_fns):
     ref = native_states[t + 1]
     grip_err = np.abs(state.obs["observation"][:, :3] - ref.obs["observation"][:, :3]).max()
     box_err = np.abs(state.obs["achieved_goal"] - ref.obs["achieved_goal"]).max()
-    assert grip_err < POS_TOL and box_err < POS_TOL, (t, grip_err, box_err)
+    assert grip_err < GRIP_TOL and box_err < BOX_TOL, (t, grip_err, box_err)
   moved = np.abs(native_states[-1].obs["achieved_goal"] - native_states[0].obs["achieved_goal"]).max()
   assert moved > 0.05  # the sequence does push the box along
