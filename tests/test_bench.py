@@ -44,3 +44,12 @@ def test_train_throughput_update_only_times_the_gradient_steps(capsys):
   assert out["grad_steps_per_s"] > 0
   assert out["samples_per_s"] == pytest.approx(out["grad_steps_per_s"] * 16, rel=0.01)
   assert out["collect_env_steps_per_s"] is None and out["end_to_end_env_steps_per_s"] is None
+
+
+def test_physics_phases_times_only_what_a_stage_computes():
+  import jax.numpy as jnp
+  import physics_phases
+  d = {"kept": jnp.ones((3, 2)), "changed": jnp.arange(6.0).reshape(3, 2)}
+  fn = lambda m, d: {"kept": d["kept"], "changed": d["changed"] * m}
+  out = physics_phases.changed_leaves(fn, 2.0)(d)
+  assert len(out) == 1 and (out[0] == d["changed"] * 2.0).all()
