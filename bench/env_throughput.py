@@ -63,19 +63,28 @@ def exclusive(lock_path: str | None):
       fcntl.flock(f, fcntl.LOCK_UN)
 
 
-def rollout_fn(env, batch: int, steps: int):
-  """key -> a scalar of `batch` envs reset and stepped `steps` times with random actions."""
-  def rollout(key):
+def random_rollout(env, batch: int, steps: int):
+  """key -> (final State, per-step reward sums) of `batch` envs reset and stepped `steps`
+  times with uniform random actions."""
+  def run(key):
     k_reset, k_act = jax.random.split(key)
-    keys = jax.random.split(k_reset, batch)
-    state = jax.vmap(env.reset)(keys)
+    state = jax.vmap(env.reset)(jax.random.split(k_reset, batch))
 
     def body(state, k):
       a = jax.random.uniform(k, (batch, env.action_size), minval=-1.0, maxval=1.0)
       state = jax.vmap(env.step)(state, a)
       return state, state.reward.sum()
 
-    state, rewards = jax.lax.scan(body, state, jax.random.split(k_act, steps))
+    return jax.lax.scan(body, state, jax.random.split(k_act, steps))
+  return run
+
+
+def rollout_fn(env, batch: int, steps: int):
+  """key -> a scalar of `batch` envs reset and stepped `steps` times with random actions."""
+  run = random_rollout(env, batch, steps)
+
+  def rollout(key):
+    state, rewards = run(key)
     return rewards.sum() + state.obs["achieved_goal"].sum()
   return rollout
 

@@ -19,13 +19,12 @@ import time
 from pathlib import Path
 
 import jax
-import jax.numpy as jnp
 import tyro
 from mujoco import mjx
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 import mjx_envs  # noqa: E402
-from bench.env_throughput import exclusive  # noqa: E402
+from bench.env_throughput import exclusive, random_rollout  # noqa: E402
 from mjx_envs.config import parse_overrides  # noqa: E402
 
 
@@ -82,15 +81,8 @@ def time_call(compiled, arg, repeats: int) -> float:
 
 
 def warm_states(env, batch: int, steps: int):
-  def run(key):
-    k_reset, k_act = jax.random.split(key)
-    state = jax.vmap(env.reset)(jax.random.split(k_reset, batch))
-    def body(state, k):
-      a = jax.random.uniform(k, (batch, env.action_size), minval=-1.0, maxval=1.0)
-      return jax.vmap(env.step)(state, a), None
-    state, _ = jax.lax.scan(body, state, jax.random.split(k_act, steps))
-    return state.data
-  return jax.jit(run)(jax.random.PRNGKey(0))
+  run = random_rollout(env, batch, steps)
+  return jax.jit(lambda key: run(key)[0].data)(jax.random.PRNGKey(0))
 
 
 def main(args: Args) -> None:

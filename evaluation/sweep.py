@@ -59,7 +59,8 @@ def sweep(env, actor, params, norm_o, norm_g, episodes: int, chunk: int, key, re
           norm_clip: float = 5.0, progress=None, mesh=None, timing: dict | None = None):
   """Columns of `episodes` episodes (numpy), and per-step records of the first record_steps.
   With a mesh, each chunk's episodes are sharded over its devices. `timing`, if given, gets
-  compile_s and sweep_s (the episodes after compile, host transfers included)."""
+  compile_s, start (perf_counter when the sweep begins, after compile) and sweep_s (the
+  episodes after compile, host transfers included)."""
   timing = {} if timing is None else timing
   from agents import sharding
   shards = sharding.n_shards(mesh)
