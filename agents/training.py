@@ -2,7 +2,11 @@
 
 from __future__ import annotations
 
+import concurrent.futures
+import dataclasses
 import math
+import time
+from typing import Callable
 
 import jax
 import jax.numpy as jnp
@@ -62,7 +66,7 @@ class DDPGHER:
     self.critic = Critic(tuple(cfg.hidden), cfg.max_u)
     self.actor_tx = optax.adam(cfg.actor_lr)
     self.critic_tx = optax.adam(cfg.critic_lr)
-    self.trace_count = 0  # times the epoch function was traced (a Python side effect)
+    self.trace_count = 0  # times the cycles were traced (a Python side effect)
 
   def constrain(self, tree):
     return sharding.constrain_batch(tree, self.mesh)
@@ -151,25 +155,69 @@ class DDPGHER:
     metrics["train_return"] = stats.ret.mean()
     return ts, metrics
 
-  def epoch(self, ts: TrainingState):
-    """n_cycles cycles, then a deterministic test rollout; metrics are epoch means."""
+  def train_cycles(self, ts: TrainingState):
+    """n_cycles cycles as one scan; metrics are the cycles' means."""
     self.trace_count += 1
     ts, cycle_metrics = jax.lax.scan(lambda s, _: self.cycle(s), ts, None,
                                      length=self.cfg.n_cycles)
-    metrics = {k: v.mean() for k, v in cycle_metrics.items()}
-    key, k_test = jax.random.split(ts.key)
-    _, stats = rollout(self.env, self.actor, ts.actor_params, ts.norm_o, ts.norm_g, k_test,
-                       self.cfg.num_test_envs, ts.env_steps.astype(jnp.float32), False,
-                       self.cfg, self.constrain)
-    metrics["test_success"] = stats.success.mean()
-    metrics["test_return"] = stats.ret.mean()
-    return ts.replace(key=key), metrics
+    return ts, {k: v.mean() for k, v in cycle_metrics.items()}
 
-  def jit_epoch(self, like: TrainingState | None = None):
-    """The jitted epoch, with the state's buffers donated. On a mesh, pass a placed state as
-    `like` so that every epoch returns the state with the shardings it came in with."""
+  def test(self, actor_params, norm_o, norm_g, key, env_steps):
+    """The deterministic test rollout of num_test_envs episodes. Its key is drawn from the
+    state's key without advancing it (the next cycle advances it)."""
+    _, stats = rollout(self.env, self.actor, actor_params, norm_o, norm_g,
+                       jax.random.fold_in(key, TEST_STREAM), self.cfg.num_test_envs,
+                       env_steps.astype(jnp.float32), False, self.cfg, self.constrain)
+    return {"test_success": stats.success.mean(), "test_return": stats.ret.mean()}
+
+  def jit_epoch(self, like: TrainingState | None = None) -> "Epoch":
+    """The epoch as two jitted programs, the cycles (the state's buffers donated) and the
+    test, so that they compile side by side (Epoch.compile). On a mesh, pass a placed state
+    as `like` so that every epoch returns the state with the shardings it came in with."""
     if self.mesh is None or like is None:
-      return jax.jit(self.epoch, donate_argnums=0)
+      return Epoch(jax.jit(self.train_cycles, donate_argnums=0), jax.jit(self.test))
     shardings = jax.tree.map(lambda x: x.sharding, like)
     replicated = jax.sharding.NamedSharding(self.mesh, jax.sharding.PartitionSpec())
-    return jax.jit(self.epoch, donate_argnums=0, out_shardings=(shardings, replicated))
+    return Epoch(jax.jit(self.train_cycles, donate_argnums=0,
+                         out_shardings=(shardings, replicated)),
+                 jax.jit(self.test, out_shardings=replicated))
+
+
+TEST_STREAM = 0x7E57  # fold_in tag of the test rollout's key
+
+
+def test_inputs(ts: TrainingState):
+  return ts.actor_params, ts.norm_o, ts.norm_g, ts.key, ts.env_steps
+
+
+@dataclasses.dataclass
+class Epoch:
+  """One epoch = the cycles program, then the test program on its result; both dispatched
+  without a host round-trip between them."""
+  cycles: Callable
+  test: Callable
+  compile_s: dict | None = None  # wall seconds of each compile and of both side by side
+
+  def __call__(self, ts: TrainingState):
+    ts, metrics = self.cycles(ts)
+    return ts, {**metrics, **self.test(*test_inputs(ts))}
+
+  def compile(self, ts: TrainingState) -> "Epoch":
+    """Both programs compiled ahead for states like `ts`: traced one after the other (Python),
+    compiled side by side (XLA releases the GIL)."""
+    t0 = time.perf_counter()
+    lowered = {"cycles": self.cycles.lower(ts), "test": self.test.lower(*test_inputs(ts))}
+    seconds = {"trace": time.perf_counter() - t0}
+
+    def build(name):
+      t = time.perf_counter()
+      exe = lowered[name].compile()
+      seconds[name] = time.perf_counter() - t
+      return exe
+
+    t1 = time.perf_counter()
+    with concurrent.futures.ThreadPoolExecutor(2) as pool:
+      cycles, test = pool.map(build, ("cycles", "test"))
+    seconds["both"] = time.perf_counter() - t1
+    seconds["total"] = time.perf_counter() - t0
+    return Epoch(cycles, test, seconds)

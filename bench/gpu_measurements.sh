@@ -8,11 +8,13 @@
 # push:     a Push run with the mjx defaults for PUSH_SECONDS of training (default 330);
 # wall:     a Wall run with the mjx defaults for WALL_SECONDS of training (default 400);
 # eval:     500,000 eval episodes of the Wall run, or of EVAL_RUN (the sweep timing).
-# A training part written bg:push (or bg:wall) compiles while the following parts run, is
-# paused (SIGSTOP) from the end of its compile until they finish, then trains for its SECONDS
-# and is interrupted (SIGINT: it checkpoints); the parts
-# timed meanwhile have the GPU alone. The part `resume` does that at its place in the list
-# (e.g. bg:wall train resume eval); otherwise it happens after the last part.
+# A training part written bg:push (or bg:wall) compiles (on the CPU) while the following parts
+# run, is paused (SIGSTOP) from the end of its compile until they finish, then trains for its
+# SECONDS and is interrupted (SIGINT: it checkpoints); the parts timed meanwhile have the GPU
+# alone. The part `resume` does that at its place in the list (e.g. bg:wall train resume eval);
+# otherwise it happens after the last part.
+# eval runs EVAL_EPISODES (default 500000), EVAL_CHUNK (default 25000) episodes per program,
+# with EVAL_SET (KEY=VALUE env overrides added to the run's) for a timing with other physics.
 # Run directories live under RUNS (default /tmp/runs): checkpoints hold the replay and are big.
 set -uo pipefail
 out="${OUT:-bench_out}"
@@ -28,9 +30,11 @@ finish_training() {
 }
 bg_tasks=()
 bg_secs=()
+bg_watchers=()
 resume_bg() {  # resume the paused trainings, let each train its seconds, wait for them
   for i in "${!bg_tasks[@]}"; do
     task=${bg_tasks[$i]}
+    wait "${bg_watchers[$i]}"  # until its compile has ended and it is paused
     echo "== resume $task $(date -u +%FT%TZ)" | tee -a "$out/gpu.txt"
     pkill -CONT -f "train.py --env $task"
     ( sleep "${bg_secs[$i]}"; pkill -INT -f "train.py --env $task" ) &
@@ -85,10 +89,14 @@ for part in "$@"; do
       --checkpoint-every 1000 --time-limit-s "$limit" ${TRAIN_ARGS:-} > "$out/$task.log" 2>&1 &
     if [[ $part == bg:* ]]; then
       bg_secs+=("$secs")
-      until grep -q "compiled the epoch program" "$out/$task.log" 2>/dev/null; do
-        sleep 0.2; kill -0 $! 2>/dev/null || break
-      done
-      pkill -STOP -f "train.py --env $task" && echo "$task paused after compile" >> "$out/gpu.txt"
+      trainer=$!
+      (  # pause it as soon as its compile has ended
+        until grep -q "compiled the epoch program" "$out/$task.log" 2>/dev/null; do
+          sleep 0.1; kill -0 $trainer 2>/dev/null || exit
+        done
+        kill -STOP $trainer && echo "$task paused after compile $(date -u +%T)" >> "$out/gpu.txt"
+      ) &
+      bg_watchers+=($!)
       bg_tasks+=("$task")
       continue
     fi
@@ -96,10 +104,17 @@ for part in "$@"; do
     finish_training "$task"
     ;;
   eval)
-    python3 eval.py "${EVAL_RUN:-$runs/wall}" --episodes 500000 --record-steps 2000 --chunk 16384 \
-      --out "$runs/wall_eval" > "$out/eval.log" 2>&1
-    tr '\r' '\n' < "$out/eval.log" | tail -12
-    cp "$runs/wall_eval/summary.csv" "$out/wall_eval_summary.csv" 2>/dev/null
+    src="${EVAL_RUN:-$runs/wall}"; tag=eval
+    if [[ -n "${EVAL_SET:-}" ]]; then  # a copy of the run whose config adds the overrides
+      tag=eval_set; rm -rf "$runs/eval_set_run"; cp -r "$src" "$runs/eval_set_run"
+      python3 -c "import json,sys; p='$runs/eval_set_run/config.json'; c=json.load(open(p)); \
+c['env_set']=list(c.get('env_set',[]))+sys.argv[1:]; json.dump(c,open(p,'w'))" $EVAL_SET
+      src="$runs/eval_set_run"
+    fi
+    python3 eval.py "$src" --episodes "${EVAL_EPISODES:-500000}" --record-steps 2000 \
+      --chunk "${EVAL_CHUNK:-25000}" --out "$runs/$tag" > "$out/$tag.log" 2>&1
+    tr '\r' '\n' < "$out/$tag.log" | tail -12
+    cp "$runs/$tag/summary.csv" "$out/${tag}_summary.csv" 2>/dev/null
     ;;
   resume) resume_bg ;;
   *) echo "unknown part $part" ;;

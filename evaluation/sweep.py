@@ -79,19 +79,26 @@ def sweep(env, actor, params, norm_o, norm_g, episodes: int, chunk: int, key, re
   timing["compile_s"] = time.perf_counter() - t0
   run, run_rec = compiled[0], (compiled[1] if len(compiled) > 1 else None)
   t0 = timing["start"] = time.perf_counter()
-  cols, recs, done = [], [], 0
-  while done < episodes:
+  # the chunks' keys and programs, planned ahead so that chunk i+1 is dispatched before
+  # chunk i is fetched: the GPU never waits for the host's copy
+  plan, start = [], 0
+  while start < episodes:
     key, sub = jax.random.split(key)
-    fn = run_rec if (run_rec is not None and done < record_steps) else run
-    c, r = jax.device_get(fn(params, norm_o, norm_g, sub))
-    take = min(chunk, episodes - done)
+    plan.append((run_rec if (run_rec is not None and start < record_steps) else run, sub, start))
+    start += chunk
+  cols, recs = [], []
+  pending = plan[0][0](params, norm_o, norm_g, plan[0][1])
+  for i, (_, _, start) in enumerate(plan):
+    nxt = plan[i + 1][0](params, norm_o, norm_g, plan[i + 1][1]) if i + 1 < len(plan) else None
+    c, r = jax.device_get(pending)
+    pending = nxt
+    take = min(chunk, episodes - start)
     cols.append({k: np.asarray(v)[:take] for k, v in c.items()})
     if r is not None:
-      keep = min(take, record_steps - done)
+      keep = min(take, record_steps - start)
       recs.append({k: np.asarray(v)[:keep] for k, v in r.items()})
-    done += take
     if progress is not None:
-      progress(done, episodes)
+      progress(start + take, episodes)
   timing["sweep_s"] = time.perf_counter() - t0
   columns = {k: np.concatenate([c[k] for c in cols]) for k in cols[0]}
   columns["episode"] = np.arange(episodes)

@@ -219,10 +219,12 @@ def test_epoch_is_traced_once_across_cycles_and_epochs():
   agent = DDPGHER(env, AgentConfig(num_envs=2, num_test_envs=2, n_cycles=3, n_batches=2,
                                    batch_size=16, buffer_size=500))
   ts = agent.init(jax.random.PRNGKey(0))
-  epoch = agent.jit_epoch()
+  epoch = agent.jit_epoch().compile(ts)  # the two programs, compiled side by side
+  assert set(epoch.compile_s) == {"trace", "cycles", "test", "both", "total"}
   for _ in range(3):
-    ts, _ = epoch(ts)
+    ts, m = epoch(ts)
   assert agent.trace_count == 1
+  assert {"test_success", "test_return", "critic_loss", "train_success"} <= set(m)
   assert int(ts.env_steps) == 3 * 3 * 2 * env.episode_length
   assert int(ts.grad_steps) == 3 * 3 * 2
 
