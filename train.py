@@ -205,12 +205,10 @@ def run(args: TrainArgs) -> int:
   print(f"{cfg['env']} on {backend} ({sharding.n_shards(mesh)} x "
         f"{jax.devices()[0].device_kind}): {n_epochs} epochs of "
         f"{steps_per_epoch:,} env steps -> {run_dir}", file=sys.stderr)
-  epoch_fn = agent.jit_epoch(like=ts).compile(ts)
-  secs = epoch_fn.compile_s
-  compile_s = secs["total"]
-  print(f"compiled the epoch program in {compile_s:.1f} s (trace {secs['trace']:.1f} s; "
-        f"cycles {secs['cycles']:.1f} s and test {secs['test']:.1f} s side by side)",
-        file=sys.stderr)
+  t0 = time.perf_counter()
+  epoch_fn = agent.jit_epoch(like=ts).lower(ts).compile()
+  compile_s = time.perf_counter() - t0
+  print(f"compiled the epoch program in {compile_s:.1f} s", file=sys.stderr)
   with (run_dir / "compile_times.csv").open("a") as f:
     f.write(f"{start_epoch},{compile_s:.2f}\n")
   t_start = time.perf_counter()

@@ -2,11 +2,7 @@
 
 from __future__ import annotations
 
-import concurrent.futures
-import dataclasses
 import math
-import time
-from typing import Callable
 
 import jax
 import jax.numpy as jnp
@@ -170,54 +166,26 @@ class DDPGHER:
                        env_steps.astype(jnp.float32), False, self.cfg, self.constrain)
     return {"test_success": stats.success.mean(), "test_return": stats.ret.mean()}
 
-  def jit_epoch(self, like: TrainingState | None = None) -> "Epoch":
-    """The epoch as two jitted programs, the cycles (the state's buffers donated) and the
-    test, so that they compile side by side (Epoch.compile). On a mesh, pass a placed state
-    as `like` so that every epoch returns the state with the shardings it came in with."""
+  def epoch(self, ts: TrainingState):
+    """n_cycles cycles, then a deterministic test rollout; metrics are epoch means."""
+    ts, metrics = self.train_cycles(ts)
+    return ts, {**metrics, **self.test(*test_inputs(ts))}
+
+  def jit_epoch(self, like: TrainingState | None = None):
+    """The jitted epoch (one program), with the state's buffers donated. On a mesh, pass a
+    placed state as `like` so that every epoch returns the state with the shardings it came
+    in with. (Compiling the cycles and the test as two programs side by side gained nothing:
+    bench/compile_epoch.py, BENCHMARKS.md.)"""
     if self.mesh is None or like is None:
-      return Epoch(jax.jit(self.train_cycles, donate_argnums=0), jax.jit(self.test))
+      return jax.jit(self.epoch, donate_argnums=0)
     shardings = jax.tree.map(lambda x: x.sharding, like)
     replicated = jax.sharding.NamedSharding(self.mesh, jax.sharding.PartitionSpec())
-    return Epoch(jax.jit(self.train_cycles, donate_argnums=0,
-                         out_shardings=(shardings, replicated)),
-                 jax.jit(self.test, out_shardings=replicated))
+    return jax.jit(self.epoch, donate_argnums=0, out_shardings=(shardings, replicated))
 
 
 TEST_STREAM = 0x7E57  # fold_in tag of the test rollout's key
 
 
 def test_inputs(ts: TrainingState):
+  """The parts of the state the test rollout reads."""
   return ts.actor_params, ts.norm_o, ts.norm_g, ts.key, ts.env_steps
-
-
-@dataclasses.dataclass
-class Epoch:
-  """One epoch = the cycles program, then the test program on its result; both dispatched
-  without a host round-trip between them."""
-  cycles: Callable
-  test: Callable
-  compile_s: dict | None = None  # wall seconds of each compile and of both side by side
-
-  def __call__(self, ts: TrainingState):
-    ts, metrics = self.cycles(ts)
-    return ts, {**metrics, **self.test(*test_inputs(ts))}
-
-  def compile(self, ts: TrainingState) -> "Epoch":
-    """Both programs compiled ahead for states like `ts`: traced one after the other (Python),
-    compiled side by side (XLA releases the GIL)."""
-    t0 = time.perf_counter()
-    lowered = {"cycles": self.cycles.lower(ts), "test": self.test.lower(*test_inputs(ts))}
-    seconds = {"trace": time.perf_counter() - t0}
-
-    def build(name):
-      t = time.perf_counter()
-      exe = lowered[name].compile()
-      seconds[name] = time.perf_counter() - t
-      return exe
-
-    t1 = time.perf_counter()
-    with concurrent.futures.ThreadPoolExecutor(2) as pool:
-      cycles, test = pool.map(build, ("cycles", "test"))
-    seconds["both"] = time.perf_counter() - t1
-    seconds["total"] = time.perf_counter() - t0
-    return Epoch(cycles, test, seconds)

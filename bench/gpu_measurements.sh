@@ -1,10 +1,11 @@
 #!/usr/bin/env bash
 # The GPU measurements of BENCHMARKS.md and RESULTS.md; logs flat under ${OUT:-bench_out}/.
-#   bash bench/gpu_measurements.sh PART...      (PART: variants train push wall eval)
+#   bash bench/gpu_measurements.sh PART...  (PART: variants train train_full compile push wall eval)
 # variants: MJX physics of wall for several scene/solver settings and a phase profile, all
 #           compiled in parallel processes and timed one at a time (bench --measure-lock);
 # train:    bench/train_throughput.py --update-only at batch 8192 and 32768 (train_full: every
 #           phase of a cycle with the mjx training defaults);
+# compile:  bench/compile_epoch.py at the sizes of an 8192-env wall run, sensors skipped or not;
 # push:     a Push run with the mjx defaults for PUSH_SECONDS of training (default 330);
 # wall:     a Wall run with the mjx defaults for WALL_SECONDS of training (default 400);
 # eval:     500,000 eval episodes of the Wall run, or of EVAL_RUN (the sweep timing).
@@ -60,6 +61,7 @@ for part in "$@"; do
         "$E --batch 16384 --set max_contact_points=12" \
         "$E --batch 16384 --set n_substeps=10 physics_timestep=0.0046" \
         "$E --batch 16384 --set solver_iterations=6 ls_iterations=8" \
+        "$E --batch 16384 --set sensors_last_substep_only=True" \
         "$P --set $old" \
         "$P"; do
       ( $cmd 2>&1 | quiet > "$runs/variant_$i.log" ) &
@@ -73,6 +75,12 @@ for part in "$@"; do
       python3 bench/train_throughput.py --env wall --backend mjx --update-only --num-envs 1024 \
         --batch-size $b --n-batches 200 --buffer-size 10000000 --seconds 3 --json 2>&1 | quiet
     done | tee "$out/train_throughput.json"
+    ;;
+  compile)  # the epoch as one program vs two side by side; sensors skipped or not
+    C="python3 bench/compile_epoch.py --env wall --backend mjx --num-envs 8192 --num-test-envs 1000
+       --batch-size 8192 --n-batches 200 --n-cycles 10 --buffer-size 10000000 --json"
+    { $C 2>&1 | quiet; $C --set sensors_last_substep_only=True 2>&1 | quiet; } \
+      | tee "$out/compile_epoch.json"
     ;;
   train_full)  # every phase of a cycle with the mjx training defaults
     python3 bench/train_throughput.py --env wall --backend mjx --num-envs 1024 \

@@ -219,8 +219,7 @@ def test_epoch_is_traced_once_across_cycles_and_epochs():
   agent = DDPGHER(env, AgentConfig(num_envs=2, num_test_envs=2, n_cycles=3, n_batches=2,
                                    batch_size=16, buffer_size=500))
   ts = agent.init(jax.random.PRNGKey(0))
-  epoch = agent.jit_epoch().compile(ts)  # the two programs, compiled side by side
-  assert set(epoch.compile_s) == {"trace", "cycles", "test", "both", "total"}
+  epoch = agent.jit_epoch()
   for _ in range(3):
     ts, m = epoch(ts)
   assert agent.trace_count == 1

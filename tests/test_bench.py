@@ -9,6 +9,7 @@ import pytest
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "bench"))
 
+import compile_epoch  # noqa: E402
 import env_throughput  # noqa: E402
 import train_throughput  # noqa: E402
 
@@ -53,3 +54,12 @@ def test_physics_phases_times_only_what_a_stage_computes():
   fn = lambda m, d: {"kept": d["kept"], "changed": d["changed"] * m}
   out = physics_phases.changed_leaves(fn, 2.0)(d)
   assert len(out) == 1 and (out[0] == d["changed"] * 2.0).all()
+
+
+def test_compile_epoch_compares_one_program_with_two(capsys):
+  out = compile_epoch.main(compile_epoch.Args(env="reach", backend="native", json=True))
+  assert json.loads(capsys.readouterr().out) == out
+  assert out["one_program_s"] > 0 and out["cycles_s"] > 0 and out["test_s"] > 0
+  # side by side: the pair takes at least as long as the slower of the two
+  assert out["two_programs_s"] >= max(out["cycles_s"], out["test_s"])
+  assert out["ratio"] == pytest.approx(out["one_program_s"] / out["two_programs_s"], abs=0.01)

@@ -12,12 +12,15 @@ from mujoco import mjx
 class MjxPhysics:
   name = "mjx"
 
-  def __init__(self, mj_model: mujoco.MjModel, n_substeps: int, mocap_quat: np.ndarray):
+  def __init__(self, mj_model: mujoco.MjModel, n_substeps: int, mocap_quat: np.ndarray,
+               sensors_last_substep_only: bool = False):
     self.n_substeps = n_substeps
     self.model = mjx.put_model(mj_model, impl="jax")
-    # Sensors are read only after the last substep: the others skip them.
+    # Sensors are read only after the last substep: the others may skip them (a second,
+    # sensor-less copy of the step in the program).
     self._model_no_sensors = self.model.replace(opt=self.model.opt.replace(
-        disableflags=self.model.opt.disableflags | mjx.DisableBit.SENSOR))
+        disableflags=self.model.opt.disableflags | mjx.DisableBit.SENSOR)) \
+        if sensors_last_substep_only else None
     self._data0 = mjx.make_data(self.model, impl="jax")
     self._mocap_quat = jnp.asarray(mocap_quat, jnp.float32)[None]
     self._nv = mj_model.nv
@@ -30,6 +33,8 @@ class MjxPhysics:
 
   def step(self, d: mjx.Data, ctrl, mocap_pos) -> mjx.Data:
     d = d.replace(ctrl=ctrl, mocap_pos=mocap_pos[None])
+    if self._model_no_sensors is None:
+      return jax.lax.fori_loop(0, self.n_substeps, lambda _, x: mjx.step(self.model, x), d)
     d = jax.lax.fori_loop(0, self.n_substeps - 1,
                           lambda _, x: mjx.step(self._model_no_sensors, x), d)
     return mjx.step(self.model, d)
