@@ -113,8 +113,10 @@ for part in "$@"; do
     ;;
   eval)
     src="${EVAL_RUN:-$runs/wall}"; tag=eval
-    if [[ -n "${EVAL_SET:-}" ]]; then  # a copy of the run whose config adds the overrides
-      tag=eval_set; rm -rf "$runs/eval_set_run"; cp -r "$src" "$runs/eval_set_run"
+    if [[ -n "${EVAL_SET:-}" ]]; then  # the run with a config that adds the overrides
+      tag=eval_set; rm -rf "$runs/eval_set_run"; mkdir -p "$runs/eval_set_run"
+      cp "$src/config.json" "$runs/eval_set_run/"  # the checkpoints (GBs) are linked
+      ln -s "$(realpath "$src/checkpoints")" "$runs/eval_set_run/checkpoints"
       python3 -c "import json,sys; p='$runs/eval_set_run/config.json'; c=json.load(open(p)); \
 c['env_set']=list(c.get('env_set',[]))+sys.argv[1:]; json.dump(c,open(p,'w'))" $EVAL_SET
       src="$runs/eval_set_run"

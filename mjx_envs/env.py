@@ -42,7 +42,8 @@ class Env:
     self.episode_length = config.episode_length
     self.dt = config.dt
     self.physics = make_physics(self.backend, self.mj_model, config.n_substeps, GRIPPER_QUAT,
-                                native_threads, config.sensors_last_substep_only)
+                                native_threads,
+                                sensors_last_substep_only=config.sensors_last_substep_only)
     self.observation_size = {True: 19 if config.drop_box_rotation else 25,
                              False: 10}[config.has_object]
     self._ws_low = jnp.asarray(config.workspace_low, jnp.float32)

@@ -22,10 +22,11 @@ def resolve_backend(backend: str) -> str:
 
 
 def make_physics(backend: str, mj_model, n_substeps: int, mocap_quat, native_threads: int = 0,
-                 sensors_last_substep_only: bool = False):
+                 *, sensors_last_substep_only: bool):
   backend = resolve_backend(backend)
   if backend == "mjx":
     from mjx_envs.backends.mjx_backend import MjxPhysics
-    return MjxPhysics(mj_model, n_substeps, mocap_quat, sensors_last_substep_only)
+    return MjxPhysics(mj_model, n_substeps, mocap_quat,
+                      sensors_last_substep_only=sensors_last_substep_only)
   from mjx_envs.backends.native_backend import NativePhysics
   return NativePhysics(mj_model, n_substeps, mocap_quat, native_threads)

@@ -13,7 +13,7 @@ class MjxPhysics:
   name = "mjx"
 
   def __init__(self, mj_model: mujoco.MjModel, n_substeps: int, mocap_quat: np.ndarray,
-               sensors_last_substep_only: bool = False):
+               *, sensors_last_substep_only: bool):
     self.n_substeps = n_substeps
     self.model = mjx.put_model(mj_model, impl="jax")
     # Sensors are read only after the last substep: the others may skip them (a second,
