@@ -15,9 +15,6 @@ from pathlib import Path
 
 import tyro
 
-# Offscreen rendering: MuJoCo picks its GL back end when it is first imported.
-os.environ.setdefault("MUJOCO_GL", "egl")
-
 
 @dataclasses.dataclass
 class EvalArgs:
@@ -104,7 +101,23 @@ def pick_panel_episodes(records: dict, table: dict, n_records: int):
   return picks[:6]
 
 
+def select_gl(render: int) -> None:
+  """Picks offscreen EGL for --render before mujoco's first import (it fixes its GL back end
+  then); without --render no GL is asked for, so a host without libEGL can still evaluate."""
+  if not render:
+    return
+  os.environ.setdefault("MUJOCO_GL", "egl")
+  try:
+    import mujoco  # noqa: F401
+  except Exception as e:  # PyOpenGL reports a missing libEGL as an AttributeError
+    raise EvalError(
+        f"--render needs offscreen GL, and MUJOCO_GL={os.environ['MUJOCO_GL']} failed to load "
+        f"({type(e).__name__}: {e}); install libEGL (or use MUJOCO_GL=osmesa), or drop "
+        "--render") from None
+
+
 def evaluate(args: EvalArgs) -> int:
+  select_gl(args.render)
   import jax
   import numpy as np
   from evaluation import figures, sweep, tables

@@ -19,7 +19,7 @@ import tyro
 
 # Defaults per backend: (num_envs, n_cycles, n_batches, batch_size, buffer_size).
 BACKEND_DEFAULTS = {
-    "mjx": dict(num_envs=1024, n_cycles=10, n_batches=200, batch_size=8192,
+    "mjx": dict(num_envs=8192, n_cycles=10, n_batches=200, batch_size=8192,
                 buffer_size=10_000_000, target_update_every=10),
     "native": dict(num_envs=64, n_cycles=10, n_batches=32, batch_size=256,
                    buffer_size=1_000_000, target_update_every=0),
@@ -36,7 +36,7 @@ class TrainArgs:
   """Env config overrides KEY=VALUE (mjx_envs.config.TaskConfig fields), e.g.
   --env-set box_solref="(0.02,0.25)" n_substeps=6; saved with the run, used by eval.py."""
   num_envs: int | None = None
-  """Episodes collected in parallel per cycle (default per backend: mjx 1024, native 64)."""
+  """Episodes collected in parallel per cycle (default per backend: mjx 8192, native 64)."""
   total_steps: int = 100_000_000
   """Exploration env steps to train for (rounded up to whole epochs)."""
   seed: int = 0

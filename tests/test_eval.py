@@ -1,6 +1,9 @@
 """Behaviour labels on scripted episodes, the table, every figure, and a rendered frame."""
 
 import os
+import subprocess
+import sys
+from pathlib import Path
 
 import jax
 import numpy as np
@@ -9,6 +12,7 @@ import pytest
 from evaluation import behaviour, figures, tables
 from scripted import episode_records, native_env, reset_with_box, run_script_fingers
 
+ROOT = Path(__file__).resolve().parents[1]
 STRATEGY = {name: code for code, name in enumerate(behaviour.STRATEGIES)}
 
 
@@ -154,3 +158,24 @@ def test_eval_of_a_run_uses_its_env_settings_and_reports_the_sweep_time(tmp_path
                         "--backend", "native"]) == 0
   assert len(tables.read_parquet(run / "eval" / "episodes.parquet")["episode"]) == 6
   assert "episodes in" in capsys.readouterr().err
+
+
+def test_gl_is_asked_for_only_with_render():
+  """Without --render eval.py leaves MUJOCO_GL alone (a host without libEGL can still run a
+  sweep); with it a GL back end that cannot load is one clear EvalError (fresh process, since
+  mujoco fixes its GL back end on first import)."""
+  script = ("import os, eval\n"
+            "eval.select_gl(0)\n"
+            "print('unset' if 'MUJOCO_GL' not in os.environ else 'set')\n"
+            "os.environ['MUJOCO_GL'] = 'no-such-gl'\n"
+            "try:\n"
+            "  eval.select_gl(1)\n"
+            "except eval.EvalError as e:\n"
+            "  print('error:', e)\n")
+  env = {k: v for k, v in os.environ.items() if k != "MUJOCO_GL"}
+  out = subprocess.run([sys.executable, "-c", script], cwd=ROOT, env=env, capture_output=True,
+                       text=True, timeout=120)
+  assert out.returncode == 0, out.stderr
+  lines = out.stdout.splitlines()
+  assert lines[0] == "unset"
+  assert lines[1].startswith("error: --render needs offscreen GL") and "no-such-gl" in lines[1]
