@@ -17,7 +17,7 @@ from pathlib import Path
 
 import tyro
 
-# Defaults per backend: (num_envs, n_cycles, n_batches, batch_size, buffer_size).
+# Defaults per backend (the AgentConfig fields that differ between them).
 BACKEND_DEFAULTS = {
     "mjx": dict(num_envs=8192, n_cycles=10, n_batches=200, batch_size=8192,
                 buffer_size=10_000_000, target_update_every=10),

@@ -83,7 +83,7 @@ for part in "$@"; do
       | tee "$out/compile_epoch.json"
     ;;
   train_full)  # every phase of a cycle with the mjx training defaults
-    python3 bench/train_throughput.py --env wall --backend mjx --num-envs 1024 \
+    python3 bench/train_throughput.py --env wall --backend mjx --num-envs 8192 \
       --batch-size 8192 --n-batches 200 --buffer-size 10000000 --json 2>&1 | quiet \
       | tee "$out/train_throughput_full.json"
     ;;
