@@ -2,6 +2,7 @@
 
   python eval.py RUN_DIR [--episodes 500000] [--record-steps 20000] [--render 8] [--out DIR]
   python eval.py compare RUN_DIR [RUN_DIR ...] [--out DIR]
+  python eval.py slim RUN_DIR --out DIR   # a copy without the replay, small enough to move
 """
 
 from __future__ import annotations
@@ -46,6 +47,14 @@ class CompareArgs:
   """Output directory."""
   column: str = "test_return"
   """metrics.csv column of the training curves."""
+
+
+@dataclasses.dataclass
+class SlimArgs:
+  run_dir: tyro.conf.Positional[str]
+  """Run directory written by train.py."""
+  out: str
+  """New run directory: the config, metrics and the latest checkpoint with an empty replay."""
 
 
 class EvalError(Exception):
@@ -203,10 +212,40 @@ def compare(args: CompareArgs) -> int:
   return 0
 
 
+def slim(args: SlimArgs) -> int:
+  """A GPU run's checkpoint holds its whole replay (GBs); eval.py reads only the weights and
+  the normaliser. The copy keeps those and shrinks the replay to the smallest its settings
+  allow (one cycle of episodes), empty; a --resume of the copy starts with that empty replay."""
+  import shutil
+  import jax
+  from agents import checkpoint
+  from agents.config import AgentConfig
+  from agents.training import DDPGHER
+  src, dst = Path(args.run_dir), Path(args.out)
+  if (dst / "config.json").exists():
+    raise EvalError(f"{dst} already holds a run")
+  env, agent, ts, epoch = load_run(src, "auto")
+  cfg = json.loads((src / "config.json").read_text())
+  cfg["buffer_size"] = agent.cfg.num_envs * env.episode_length
+  small = DDPGHER(env, AgentConfig.from_dict(cfg))
+  ts = ts.replace(replay=small.init(jax.random.PRNGKey(0)).replay)
+  dst.mkdir(parents=True, exist_ok=True)
+  (dst / "config.json").write_text(json.dumps(cfg, indent=1))
+  for name in ("metrics.csv", "compile_times.csv"):
+    if (src / name).exists():
+      shutil.copy(src / name, dst / name)
+  checkpoint.save(checkpoint.manager(dst), epoch, ts)
+  print(f"wrote {dst} (epoch {epoch}, replay of {cfg['buffer_size']:,} transitions, empty)",
+        file=sys.stderr)
+  return 0
+
+
 def main(argv: list[str]) -> int:
   try:
     if argv[:1] == ["compare"]:
       return compare(tyro.cli(CompareArgs, args=argv[1:]))
+    if argv[:1] == ["slim"]:
+      return slim(tyro.cli(SlimArgs, args=argv[1:]))
     return evaluate(tyro.cli(EvalArgs, args=argv))
   except EvalError as e:
     print(f"eval.py: error: {e}", file=sys.stderr)

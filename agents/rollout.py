@@ -1,4 +1,5 @@
-"""Vmapped episodes of the current policy (exploration or deterministic), as one lax.scan."""
+"""Vmapped episodes of the current policy, as one lax.scan: exploration episodes and, in the
+same batch, episodes of the deterministic policy (so that one copy of the env step serves both)."""
 
 from __future__ import annotations
 
@@ -17,14 +18,14 @@ class RolloutStats:
   ret: jax.Array      # (n,) sum of rewards
 
 
-def exploration_actions(key, u, noise_std, cfg: AgentConfig):
-  """Policy + Gaussian noise (per-env std), clipped; a uniform random action with
-  probability random_eps."""
+def exploration_actions(key, u, noise_std, random_eps, cfg: AgentConfig):
+  """Policy + Gaussian noise (per-env std), clipped; a uniform random action with per-env
+  probability random_eps. Where both are 0 the action is the policy's, unchanged."""
   k_noise, k_rand, k_pick = jax.random.split(key, 3)
   u = u + noise_std[:, None] * cfg.max_u * jax.random.normal(k_noise, u.shape)
   u = jnp.clip(u, -cfg.max_u, cfg.max_u)
   random_u = jax.random.uniform(k_rand, u.shape, minval=-cfg.max_u, maxval=cfg.max_u)
-  pick = jax.random.uniform(k_pick, u.shape[:1]) < cfg.random_eps
+  pick = jax.random.uniform(k_pick, u.shape[:1]) < random_eps
   return jnp.where(pick[:, None], random_u, u)
 
 
@@ -35,20 +36,23 @@ def noise_scales(key, n: int, cfg: AgentConfig):
   return jax.random.uniform(key, (n,), minval=lo, maxval=hi)
 
 
-def rollout(env, actor, actor_params, norm_o, norm_g, key, n: int, progress, explore: bool,
-            cfg: AgentConfig, constrain=lambda x: x):
-  """n whole episodes; returns (Episodes, RolloutStats). `constrain` places batch arrays
-  (sharding over devices)."""
+def rollout(env, actor, actor_params, norm_o, norm_g, key, n_explore: int, n_test: int,
+            progress, cfg: AgentConfig, constrain=lambda x: x):
+  """n_explore exploration episodes, then n_test of the deterministic policy, as one batch.
+  Returns (Episodes of the exploration episodes, their RolloutStats, the test RolloutStats).
+  `constrain` places batch arrays (sharding over devices)."""
+  n = n_explore + n_test
   k_reset, k_noise, k_steps = jax.random.split(key, 3)
   keys = constrain(jax.random.split(k_reset, n))
   state = constrain(jax.vmap(env.reset, in_axes=(0, None))(keys, progress))
-  noise_std = constrain(noise_scales(k_noise, n, cfg))
+  explore = jnp.arange(n) < n_explore
+  noise_std = constrain(jnp.where(explore, noise_scales(k_noise, n, cfg), 0.0))
+  random_eps = constrain(jnp.where(explore, cfg.random_eps, 0.0))
 
   def policy(obs, k):
     o = normalizer.normalize(norm_o, obs["observation"], cfg.norm_clip)
     g = normalizer.normalize(norm_g, obs["desired_goal"], cfg.norm_clip)
-    u = actor.apply(actor_params, o, g)
-    return exploration_actions(k, u, noise_std, cfg) if explore else u
+    return exploration_actions(k, actor.apply(actor_params, o, g), noise_std, random_eps, cfg)
 
   def body(state, k):
     u = policy(state.obs, k)
@@ -56,9 +60,14 @@ def rollout(env, actor, actor_params, norm_o, norm_g, key, n: int, progress, exp
     return nxt, (state.obs["observation"], state.obs["achieved_goal"], u, nxt.reward)
 
   final, (o, ag, u, r) = jax.lax.scan(body, state, jax.random.split(k_steps, env.episode_length))
-  obs = jnp.concatenate([o, final.obs["observation"][None]], 0).swapaxes(0, 1)
-  ags = jnp.concatenate([ag, final.obs["achieved_goal"][None]], 0).swapaxes(0, 1)
-  episodes = constrain(Episodes(obs=obs, ag=ags, g=final.obs["desired_goal"],
-                                u=u.swapaxes(0, 1)))
   stats = RolloutStats(success=final.info["is_success"].astype(jnp.float32), ret=r.sum(0))
-  return episodes, stats
+  split = lambda x: (x[:n_explore], x[n_explore:])
+  (train_success, test_success), (train_ret, test_ret) = split(stats.success), split(stats.ret)
+  explored = lambda x: x[:, :n_explore]  # (time, env, ...) -> the exploration episodes
+  obs = jnp.concatenate([explored(o), final.obs["observation"][None, :n_explore]], 0)
+  ags = jnp.concatenate([explored(ag), final.obs["achieved_goal"][None, :n_explore]], 0)
+  episodes = constrain(Episodes(obs=obs.swapaxes(0, 1), ag=ags.swapaxes(0, 1),
+                                g=final.obs["desired_goal"][:n_explore],
+                                u=explored(u).swapaxes(0, 1)))
+  return (episodes, RolloutStats(success=train_success, ret=train_ret),
+          RolloutStats(success=test_success, ret=test_ret))

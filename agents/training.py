@@ -42,10 +42,16 @@ class DDPGHER:
     self.T = env.episode_length
     self.gamma = cfg.discount(self.T)
     shards = sharding.n_shards(mesh)
-    for name in ("num_envs", "num_test_envs", "batch_size"):
+    for name in ("num_envs", "batch_size"):
       if getattr(cfg, name) % shards:
         raise ValueError(f"{name}={getattr(cfg, name)} is not a multiple of the {shards} "
                          "devices")
+    if cfg.num_test_envs < 0:
+      raise ValueError(f"num_test_envs must be >= 0, got {cfg.num_test_envs}")
+    # The test episodes ride along in every cycle's rollout (one copy of the env step in the
+    # epoch program instead of two): a whole number per cycle and per device.
+    per_cycle = math.ceil(cfg.num_test_envs / cfg.n_cycles)
+    self.test_envs_per_cycle = math.ceil(per_cycle / shards) * shards
     # whole episodes, a whole number per device, and the same count for 1, 2, 4 or 8 devices
     # so that a checkpoint restores on any of them
     align = math.lcm(REPLAY_ALIGN, shards)
@@ -121,13 +127,14 @@ class DDPGHER:
   # Cycle and epoch -------------------------------------------------------------------------
 
   def cycle(self, ts: TrainingState):
-    """Collect num_envs episodes, store them, update the normalizer, n_batches gradient
-    steps, then the target networks."""
+    """Collect num_envs exploration episodes (and this cycle's share of the test episodes of
+    the deterministic policy), store them, update the normalizer, n_batches gradient steps,
+    with the target networks updated as configured."""
     cfg = self.cfg
     key, k_roll, k_norm, k_upd = jax.random.split(ts.key, 4)
-    episodes, stats = rollout(self.env, self.actor, ts.actor_params, ts.norm_o, ts.norm_g,
-                              k_roll, cfg.num_envs, ts.env_steps.astype(jnp.float32), True, cfg,
-                              self.constrain)
+    episodes, stats, test_stats = rollout(
+        self.env, self.actor, ts.actor_params, ts.norm_o, ts.norm_g, k_roll, cfg.num_envs,
+        self.test_envs_per_cycle, ts.env_steps.astype(jnp.float32), cfg, self.constrain)
     rep = replay.insert(ts.replay, episodes)
     rep = rep.replace(data=self.constrain(rep.data))
     # as baselines: the normalizer sees relabelled transitions of the new episodes
@@ -149,33 +156,32 @@ class DDPGHER:
     metrics = {k: v.mean() for k, v in upd_metrics.items()}
     metrics["train_success"] = stats.success.mean()
     metrics["train_return"] = stats.ret.mean()
+    if self.test_envs_per_cycle:
+      metrics["test_success"] = test_stats.success.mean()
+      metrics["test_return"] = test_stats.ret.mean()
     return ts, metrics
 
-  def train_cycles(self, ts: TrainingState):
-    """n_cycles cycles as one scan; metrics are the cycles' means."""
+  def epoch(self, ts: TrainingState):
+    """n_cycles cycles as one scan; metrics are the cycles' means. test_success and
+    test_return are those of the num_test_envs deterministic episodes spread over the cycles
+    (each with the policy at the start of its cycle)."""
     self.trace_count += 1
     ts, cycle_metrics = jax.lax.scan(lambda s, _: self.cycle(s), ts, None,
                                      length=self.cfg.n_cycles)
     return ts, {k: v.mean() for k, v in cycle_metrics.items()}
 
-  def test(self, actor_params, norm_o, norm_g, key, env_steps):
-    """The deterministic test rollout of num_test_envs episodes. Its key is drawn from the
-    state's key without advancing it (the next cycle advances it)."""
-    _, stats = rollout(self.env, self.actor, actor_params, norm_o, norm_g,
-                       jax.random.fold_in(key, TEST_STREAM), self.cfg.num_test_envs,
-                       env_steps.astype(jnp.float32), False, self.cfg, self.constrain)
+  def test(self, actor_params, norm_o, norm_g, key, env_steps, n: int):
+    """n episodes of the deterministic policy alone. Its key is drawn from the state's key
+    without advancing it."""
+    _, _, stats = rollout(self.env, self.actor, actor_params, norm_o, norm_g,
+                          jax.random.fold_in(key, TEST_STREAM), 0, n,
+                          env_steps.astype(jnp.float32), self.cfg, self.constrain)
     return {"test_success": stats.success.mean(), "test_return": stats.ret.mean()}
-
-  def epoch(self, ts: TrainingState):
-    """n_cycles cycles, then a deterministic test rollout; metrics are epoch means."""
-    ts, metrics = self.train_cycles(ts)
-    return ts, {**metrics, **self.test(*test_inputs(ts))}
 
   def jit_epoch(self, like: TrainingState | None = None):
     """The jitted epoch (one program), with the state's buffers donated. On a mesh, pass a
     placed state as `like` so that every epoch returns the state with the shardings it came
-    in with. (Compiling the cycles and the test as two programs side by side gained nothing:
-    bench/compile_epoch.py, BENCHMARKS.md.)"""
+    in with."""
     if self.mesh is None or like is None:
       return jax.jit(self.epoch, donate_argnums=0)
     shardings = jax.tree.map(lambda x: x.sharding, like)

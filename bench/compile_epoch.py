@@ -1,15 +1,15 @@
-"""Compile time of the training epoch: as one program (as train.py compiles it), and as two
-programs (the cycles, and the test rollout) compiled side by side in two threads.
+"""Compile time of the training epoch in two forms, one after the other:
+
+- `in_cycles`: as train.py compiles it: the test episodes ride along in every cycle's rollout,
+  so the program holds one copy of the env step (and of the reset);
+- `after_cycles`: the cycles without test episodes, then a separate test rollout of the
+  deterministic policy, in one program: two copies of the env step (and of the reset).
 
   python bench/compile_epoch.py --env wall --backend mjx --num-envs 8192 --batch-size 8192 --json
-
-The one-program form holds two copies of the env step (exploration and test rollouts); the
-two programs hold one each and compile in parallel threads.
 """
 
 from __future__ import annotations
 
-import concurrent.futures
 import dataclasses
 import json
 import sys
@@ -44,58 +44,61 @@ class Args:
   """Cycles per epoch."""
   buffer_size: int = 10_000
   """Replay capacity in transitions."""
+  forms: tuple[str, ...] = ("in_cycles", "after_cycles")
+  """Which forms to compile, in this order."""
   set: tuple[str, ...] = ()
   """Env config overrides KEY=VALUE, as train.py's --env-set."""
   json: bool = False
   """Print one JSON object instead of a table."""
 
 
-def one_program_s(agent: DDPGHER, ts) -> float:
-  """Seconds to trace and compile the epoch as train.py does."""
+FORMS = ("in_cycles", "after_cycles")
+
+
+def epoch_program(form: str, env, cfg: AgentConfig):
+  """(jitted epoch, a state to lower it with) of one form."""
+  if form == "in_cycles":
+    agent = DDPGHER(env, cfg)
+    return agent.jit_epoch(), agent.init(jax.random.PRNGKey(0))
+  agent = DDPGHER(env, cfg.replace(num_test_envs=0))
+
+  def epoch(ts):
+    ts, metrics = agent.epoch(ts)
+    return ts, {**metrics, **agent.test(*test_inputs(ts), n=cfg.num_test_envs)}
+  return jax.jit(epoch, donate_argnums=0), agent.init(jax.random.PRNGKey(0))
+
+
+def compile_seconds(form: str, env, cfg: AgentConfig) -> dict:
+  fn, ts = epoch_program(form, env, cfg)
+  jax.block_until_ready(ts)  # backend start-up is not a compile
   t0 = time.perf_counter()
-  agent.jit_epoch().lower(ts).compile()
-  return time.perf_counter() - t0
-
-
-def two_programs_s(agent: DDPGHER, ts) -> dict:
-  """Seconds to trace the cycles and the test one after the other (Python), then compile
-  them side by side (XLA releases the GIL): each, both, and in all."""
-  t0 = time.perf_counter()
-  lowered = {"cycles": jax.jit(agent.train_cycles, donate_argnums=0).lower(ts),
-             "test": jax.jit(agent.test).lower(*test_inputs(ts))}
-  seconds = {"trace": time.perf_counter() - t0}
-
-  def build(name):
-    t = time.perf_counter()
-    lowered[name].compile()
-    seconds[name] = time.perf_counter() - t
-
-  with concurrent.futures.ThreadPoolExecutor(2) as pool:
-    list(pool.map(build, lowered))
-  seconds["total"] = time.perf_counter() - t0
-  return seconds
+  lowered = fn.lower(ts)
+  t1 = time.perf_counter()
+  lowered.compile()
+  t2 = time.perf_counter()
+  return {"trace_s": round(t1 - t0, 2), "compile_s": round(t2 - t1, 2),
+          "total_s": round(t2 - t0, 2), "hlo_lines": lowered.as_text().count("\n")}
 
 
 def main(args: Args) -> dict:
+  unknown = set(args.forms) - set(FORMS)
+  if unknown:
+    raise SystemExit(f"compile_epoch.py: unknown form(s) {sorted(unknown)}; valid: {FORMS}")
   env = mjx_envs.make(args.env, backend=args.backend, **parse_overrides(args.set))
   cfg = AgentConfig(num_envs=args.num_envs, num_test_envs=args.num_test_envs,
                     n_cycles=args.n_cycles, n_batches=args.n_batches,
                     batch_size=args.batch_size, buffer_size=args.buffer_size)
-  agent = DDPGHER(env, cfg)
-  ts = agent.init(jax.random.PRNGKey(0))
-  jax.block_until_ready(ts)  # backend start-up is not a compile
-  single = one_program_s(agent, ts)
-  split = two_programs_s(agent, ts)
   result = {"env": args.env, "backend": env.backend, "device": jax.devices()[0].device_kind,
-            "num_envs": args.num_envs, "one_program_s": round(single, 2),
-            "two_programs_s": round(split["total"], 2),
-            **{f"{k}_s": round(split[k], 2) for k in ("trace", "cycles", "test")},
-            "ratio": round(single / split["total"], 2)}
+            "num_envs": args.num_envs}
+  for form in args.forms:
+    result[form] = compile_seconds(form, env, cfg)
+  if len(args.forms) == 2:
+    result["ratio"] = round(result["in_cycles"]["total_s"] / result["after_cycles"]["total_s"], 2)
   if args.json:
     print(json.dumps(result))
   else:
     for k, v in result.items():
-      print(f"{k:<16} {v}")
+      print(f"{k:<14} {v}")
   return result
 
 

@@ -13,6 +13,7 @@ import contextlib
 import dataclasses
 import fcntl
 import json
+import os
 import sys
 import time
 from pathlib import Path
@@ -115,6 +116,7 @@ def measure(env, batch: int, seconds: float, steps: int | None = None,
       "env_steps_per_s": round(episodes * batch * steps / elapsed, 1),
       "peak_memory_bytes": stats.get("peak_bytes_in_use"),
       "overrides": overrides or {},
+      "xla_flags": os.environ.get("XLA_FLAGS", ""),
   }
 
 

@@ -1,11 +1,14 @@
 #!/usr/bin/env bash
 # The GPU measurements of BENCHMARKS.md and RESULTS.md; logs flat under ${OUT:-bench_out}/.
-#   bash bench/gpu_measurements.sh PART...  (PART: variants train train_full compile push wall eval)
+#   bash bench/gpu_measurements.sh PART...  (PART: variants flags train train_full compile push
+#                                           wall eval)
 # variants: MJX physics of wall for several scene/solver settings and a phase profile, all
 #           compiled in parallel processes and timed one at a time (bench --measure-lock);
+# flags:    the same for XLA flag candidates (FLAG_VARIANTS), at the training and eval batches;
 # train:    bench/train_throughput.py --update-only at batch 8192 and 32768 (train_full: every
 #           phase of a cycle with the mjx training defaults);
-# compile:  bench/compile_epoch.py at the sizes of an 8192-env wall run, sensors skipped or not;
+# compile:  bench/compile_epoch.py (test in or after the cycles) at the sizes of an 8192-env
+#           wall run, sensors skipped or not;
 # push:     a Push run with the mjx defaults for PUSH_SECONDS of training (default 330);
 # wall:     a Wall run with the mjx defaults for WALL_SECONDS of training (default 400);
 # eval:     500,000 eval episodes of the Wall run, or of EVAL_RUN (the sweep timing).
@@ -70,13 +73,27 @@ for part in "$@"; do
     wait "${pids[@]}"
     for f in "$runs"/variant_*.log; do echo "### $f"; cat "$f"; done > "$out/variants.log"
     ;;
+  flags)  # name=XLA_FLAGS pairs; each compiles in its own process, timed one at a time
+    lock="$out/.lock"; : > "$lock"
+    E="python3 bench/env_throughput.py --env wall --backend mjx --seconds 6 --json --measure-lock $lock"
+    pids=()
+    for spec in ${FLAG_VARIANTS:-none= triton_gemm_any=--xla_gpu_triton_gemm_any=True}; do
+      name=${spec%%=*}
+      ( XLA_FLAGS="${spec#*=}" $E --batch 8192 25000 2>&1 | quiet > "$runs/flags_$name.log" ) &
+      pids+=($!)
+    done
+    ( XLA_FLAGS=--xla_gpu_triton_gemm_any=True $E --batch 25000 --set max_contact_points=12 \
+      2>&1 | quiet > "$runs/flags_triton_gemm_any_contacts12.log" ) &
+    wait "${pids[@]}" $!
+    for f in "$runs"/flags_*.log; do echo "### $f"; cat "$f"; done > "$out/flags.log"
+    ;;
   train)  # gradient steps alone (no env program to compile), at two batch sizes
     for b in 8192 32768; do
       python3 bench/train_throughput.py --env wall --backend mjx --update-only --num-envs 1024 \
         --batch-size $b --n-batches 200 --buffer-size 10000000 --seconds 3 --json 2>&1 | quiet
     done | tee "$out/train_throughput.json"
     ;;
-  compile)  # the epoch as one program vs two side by side; sensors skipped or not
+  compile)  # the epoch with the test in the cycles and after them; sensors skipped or not
     C="python3 bench/compile_epoch.py --env wall --backend mjx --num-envs 8192 --num-test-envs 1000
        --batch-size 8192 --n-batches 200 --n-cycles 10 --buffer-size 10000000 --json"
     { $C 2>&1 | quiet; $C --set sensors_last_substep_only=True 2>&1 | quiet; } \

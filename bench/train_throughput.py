@@ -128,9 +128,9 @@ def main(args: Args) -> dict:
 
   def collect(ts):
     return rollout(env, agent.actor, ts.actor_params, ts.norm_o, ts.norm_g, ts.key,
-                   args.num_envs, 0.0, True, cfg)
+                   args.num_envs, 0, 0.0, cfg)[0]
   _, t_collect = timed(collect, ts, seconds=args.seconds)
-  episodes, _ = jax.jit(collect)(ts)
+  episodes = jax.jit(collect)(ts)
 
   def store_and_sample(ts, episodes):
     rep = replay.insert(ts.replay, episodes)

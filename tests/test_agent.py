@@ -269,10 +269,50 @@ def test_exploration_noise_random_actions_and_per_env_scales():
   std = noise_scales(jax.random.PRNGKey(0), 64, cfg)
   assert float(std.min()) >= 0.05 and float(std.max()) <= 0.5 and float(std.std()) > 0.05
   u = jnp.zeros((64, 4000))
-  noisy = exploration_actions(jax.random.PRNGKey(1), u, std, cfg)
+  noisy = exploration_actions(jax.random.PRNGKey(1), u, std, cfg.random_eps, cfg)
   np.testing.assert_allclose(np.asarray(noisy).std(1), np.asarray(std), rtol=0.1)
   cfg = AgentConfig(random_eps=0.3, noise_eps=0.0)
   a = exploration_actions(jax.random.PRNGKey(2), jnp.zeros((20000, 4)),
-                          noise_scales(jax.random.PRNGKey(3), 20000, cfg), cfg)
+                          noise_scales(jax.random.PRNGKey(3), 20000, cfg), cfg.random_eps, cfg)
   replaced = np.abs(np.asarray(a)).sum(1) > 0
   assert abs(replaced.mean() - 0.3) < 0.02 and float(jnp.abs(a).max()) <= 1.0
+  # no noise and no random actions: the policy's own action, bit for bit
+  u = jax.random.uniform(jax.random.PRNGKey(4), (500, 4), minval=-1.0, maxval=1.0)
+  same = exploration_actions(jax.random.PRNGKey(5), u, jnp.zeros(500), jnp.zeros(500), cfg)
+  np.testing.assert_array_equal(np.asarray(same), np.asarray(u))
+
+
+class ActionEchoEnv(ProbeEnv):
+  """Five-step episodes whose reward is the sum of the action: a return records every action."""
+  episode_length = 5
+
+  def step(self, state, action):
+    nxt = self._state(jax.random.PRNGKey(0) + state.steps.astype(jnp.uint32), state.steps + 1)
+    return nxt.replace(reward=action.sum())
+
+
+def test_test_episodes_in_a_rollout_follow_the_deterministic_policy():
+  """Exploration and test episodes share one batch: the exploration settings change the
+  exploration episodes and leave the test episodes as they are."""
+  from agents.rollout import rollout
+  env = ActionEchoEnv()
+  agent = DDPGHER(env, AgentConfig(num_envs=4, num_test_envs=3, n_cycles=1, n_batches=1,
+                                   batch_size=16, buffer_size=500))
+  ts = agent.init(jax.random.PRNGKey(0))
+  out = {}
+  for name, noise in {"mild": dict(noise_eps=0.05, random_eps=0.0),
+                      "wild": dict(noise_eps=0.9, random_eps=1.0)}.items():
+    out[name] = jax.jit(lambda ts, cfg=agent.cfg.replace(**noise): rollout(
+        env, agent.actor, ts.actor_params, ts.norm_o, ts.norm_g, jax.random.PRNGKey(7), 4, 3,
+        0.0, cfg))(ts)
+  (ep_mild, train_mild, test_mild), (ep_wild, train_wild, test_wild) = out["mild"], out["wild"]
+  assert ep_mild.u.shape == (4, env.episode_length, env.action_size)
+  assert ep_mild.obs.shape == (4, env.episode_length + 1, env.observation_size)
+  assert train_mild.ret.shape == (4,) and test_mild.ret.shape == (3,)
+  np.testing.assert_array_equal(np.asarray(test_mild.ret), np.asarray(test_wild.ret))
+  assert np.abs(np.asarray(train_mild.ret) - np.asarray(train_wild.ret)).min() > 0.01
+  assert np.abs(np.asarray(ep_mild.u) - np.asarray(ep_wild.u)).max() > 0.1
+  # the cycle reports the test episodes it ran
+  assert agent.test_envs_per_cycle == 3
+  _, m = jax.jit(agent.cycle)(ts)
+  assert {"test_success", "test_return"} <= set(m)

@@ -56,10 +56,15 @@ def test_physics_phases_times_only_what_a_stage_computes():
   assert len(out) == 1 and (out[0] == d["changed"] * 2.0).all()
 
 
-def test_compile_epoch_compares_one_program_with_two(capsys):
+def test_compile_epoch_compiles_both_forms_of_the_epoch(capsys):
   out = compile_epoch.main(compile_epoch.Args(env="reach", backend="native", json=True))
   assert json.loads(capsys.readouterr().out) == out
-  assert out["one_program_s"] > 0 and out["cycles_s"] > 0 and out["test_s"] > 0
-  # side by side: the pair takes at least as long as the slower of the two
-  assert out["two_programs_s"] >= max(out["cycles_s"], out["test_s"])
-  assert out["ratio"] == pytest.approx(out["one_program_s"] / out["two_programs_s"], abs=0.01)
+  for form in compile_epoch.FORMS:
+    t = out[form]
+    assert t["compile_s"] > 0 and t["total_s"] >= t["trace_s"] + t["compile_s"] - 0.02
+  # the test rollout after the cycles is a second copy of the env step in the program
+  assert out["after_cycles"]["hlo_lines"] > out["in_cycles"]["hlo_lines"]
+  assert out["ratio"] == pytest.approx(
+      out["in_cycles"]["total_s"] / out["after_cycles"]["total_s"], abs=0.01)
+  with pytest.raises(SystemExit, match="unknown form"):
+    compile_epoch.main(compile_epoch.Args(env="reach", backend="native", forms=("both",)))

@@ -1,5 +1,6 @@
 """Behaviour labels on scripted episodes, the table, every figure, and a rendered frame."""
 
+import json
 import os
 import subprocess
 import sys
@@ -156,8 +157,20 @@ def test_eval_of_a_run_uses_its_env_settings_and_reports_the_sweep_time(tmp_path
   assert env.config.n_substeps == 8 and epoch == 1
   assert evaluate.main([str(run), "--episodes", "6", "--record-steps", "2", "--chunk", "4",
                         "--backend", "native"]) == 0
-  assert len(tables.read_parquet(run / "eval" / "episodes.parquet")["episode"]) == 6
+  full = tables.read_parquet(run / "eval" / "episodes.parquet")
+  assert len(full["episode"]) == 6
   assert "episodes in" in capsys.readouterr().err
+  # the slim copy (no replay) evaluates to the same table
+  small = tmp_path / "small"
+  assert evaluate.main(["slim", str(run), "--out", str(small)]) == 0
+  assert json.loads((small / "config.json").read_text())["buffer_size"] == 2 * env.episode_length
+  assert evaluate.main([str(small), "--episodes", "6", "--record-steps", "2", "--chunk", "4",
+                        "--backend", "native"]) == 0
+  slimmed = tables.read_parquet(small / "eval" / "episodes.parquet")
+  assert set(slimmed) == set(full)
+  for k in full:
+    np.testing.assert_array_equal(slimmed[k], full[k])
+  assert evaluate.main(["slim", str(run), "--out", str(small)]) == 2
 
 
 def test_gl_is_asked_for_only_with_render():
