@@ -69,7 +69,8 @@ class TrainArgs:
   random_eps: float = 0.3
   """Probability of a uniform random action."""
   num_test_envs: int | None = None
-  """Deterministic test episodes per epoch (default: min(num_envs, 1000))."""
+  """Deterministic test episodes per epoch, spread over its cycles (rounded up to a whole
+  number per cycle and device; default: min(num_envs, 1000))."""
   out: str | None = None
   """Run directory (default runs/ENV-sSEED)."""
   resume: bool = False
@@ -157,6 +158,8 @@ def run(args: TrainArgs) -> int:
       raise UsageError(f"{run_dir} already holds a run: continue it with --resume, or choose "
                        "another --out")
     cfg = resolve(args, backend)
+    if cfg["num_test_envs"] < 1:
+      raise UsageError(f"--num-test-envs must be at least 1, got {cfg['num_test_envs']}")
   if args.init_from and not (Path(args.init_from) / "checkpoints").exists():
     raise UsageError(f"--init-from: no checkpoints in {args.init_from}")
 

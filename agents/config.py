@@ -10,7 +10,8 @@ class AgentConfig:
   num_envs: int = 64
   """Episodes collected in parallel per cycle."""
   num_test_envs: int = 64
-  """Deterministic test episodes per epoch."""
+  """Deterministic test episodes per epoch: a share of each cycle's rollout, rounded up to a
+  whole number per cycle and device (0: none)."""
   n_cycles: int = 10
   """Cycles (collect, store, update) per epoch."""
   n_batches: int = 40

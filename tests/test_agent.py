@@ -149,6 +149,8 @@ def test_agent_rejects_bad_sizes():
     DDPGHER(env, AgentConfig(batch_size=512, buffer_size=100, num_envs=1))
   with pytest.raises(ValueError, match="exceed the replay"):
     DDPGHER(env, AgentConfig(num_envs=100, buffer_size=500, batch_size=10))
+  with pytest.raises(ValueError, match="num_test_envs must be >= 0"):
+    DDPGHER(env, AgentConfig(num_test_envs=-1, buffer_size=1000, batch_size=10))
 
 
 # train.py end to end ---------------------------------------------------------------------------
@@ -193,11 +195,13 @@ def test_train_bad_arguments_give_one_line(tmp_path, capsys):
   (tmp_path / "taken" / "config.json").write_text("{}")
   assert train.main(_tiny_args(tmp_path / "taken")) == 2
   assert train.main(_tiny_args(tmp_path / "c", env_set=("box_softness=1",))) == 2
+  assert train.main(_tiny_args(tmp_path / "d", num_test_envs=0)) == 2
   err = capsys.readouterr().err.strip().splitlines()
-  assert len(err) == 5 and all(line.startswith("train.py: error:") for line in err)
+  assert len(err) == 6 and all(line.startswith("train.py: error:") for line in err)
   assert "unknown env 'wal'" in err[0] and "larger than buffer_size" in err[1]
   assert "not a run directory" in err[2] and "already holds a run" in err[3]
   assert "--env-set" in err[4] and "unknown config key" in err[4]
+  assert "--num-test-envs must be at least 1" in err[5]
 
 
 def test_time_limit_stops_with_a_checkpoint_and_env_set_is_kept(tmp_path):
