@@ -61,13 +61,12 @@ def rollout(env, actor, actor_params, norm_o, norm_g, key, n_explore: int, n_tes
 
   final, (o, ag, u, r) = jax.lax.scan(body, state, jax.random.split(k_steps, env.episode_length))
   stats = RolloutStats(success=final.info["is_success"].astype(jnp.float32), ret=r.sum(0))
-  split = lambda x: (x[:n_explore], x[n_explore:])
-  (train_success, test_success), (train_ret, test_ret) = split(stats.success), split(stats.ret)
+  explore_stats = jax.tree.map(lambda x: x[:n_explore], stats)
+  test_stats = jax.tree.map(lambda x: x[n_explore:], stats)
   explored = lambda x: x[:, :n_explore]  # (time, env, ...) -> the exploration episodes
   obs = jnp.concatenate([explored(o), final.obs["observation"][None, :n_explore]], 0)
   ags = jnp.concatenate([explored(ag), final.obs["achieved_goal"][None, :n_explore]], 0)
   episodes = constrain(Episodes(obs=obs.swapaxes(0, 1), ag=ags.swapaxes(0, 1),
                                 g=final.obs["desired_goal"][:n_explore],
                                 u=explored(u).swapaxes(0, 1)))
-  return (episodes, RolloutStats(success=train_success, ret=train_ret),
-          RolloutStats(success=test_success, ret=test_ret))
+  return episodes, explore_stats, test_stats

@@ -26,6 +26,9 @@ from agents.training import DDPGHER, test_inputs  # noqa: E402
 from mjx_envs.config import parse_overrides  # noqa: E402
 
 
+FORMS = ("in_cycles", "after_cycles")
+
+
 @dataclasses.dataclass
 class Args:
   env: str = "wall"
@@ -44,15 +47,12 @@ class Args:
   """Cycles per epoch."""
   buffer_size: int = 10_000
   """Replay capacity in transitions."""
-  forms: tuple[str, ...] = ("in_cycles", "after_cycles")
+  forms: tuple[str, ...] = FORMS
   """Which forms to compile, in this order."""
   set: tuple[str, ...] = ()
   """Env config overrides KEY=VALUE, as train.py's --env-set."""
   json: bool = False
   """Print one JSON object instead of a table."""
-
-
-FORMS = ("in_cycles", "after_cycles")
 
 
 def epoch_program(form: str, env, cfg: AgentConfig):
@@ -92,7 +92,7 @@ def main(args: Args) -> dict:
             "num_envs": args.num_envs}
   for form in args.forms:
     result[form] = compile_seconds(form, env, cfg)
-  if len(args.forms) == 2:
+  if set(FORMS) <= set(result):
     result["ratio"] = round(result["in_cycles"]["total_s"] / result["after_cycles"]["total_s"], 2)
   if args.json:
     print(json.dumps(result))
