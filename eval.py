@@ -32,7 +32,7 @@ class EvalArgs:
   chunk: int | None = None
   """Episodes per jitted chunk (default: 8192 on mjx, 512 on native)."""
   backend: str = "auto"
-  """Physics backend of the sweep: auto | mjx | native."""
+  """Physics backend of the sweep: auto | mjx | warp | native."""
   seed: int = 12345
   """Seed of the test episodes."""
   devices: int | None = None
@@ -61,8 +61,9 @@ class EvalError(Exception):
   """A problem with the inputs, reported as one line."""
 
 
-def load_run(run_dir: Path, backend: str, mesh=None):
-  """(env, agent, training state) of a run's latest checkpoint."""
+def load_run(run_dir: Path, backend: str, mesh=None, max_envs: int = 0):
+  """(env, agent, training state) of a run's latest checkpoint; max_envs: the largest vmapped
+  batch the env will see (the warp backend sizes its contact pool for it)."""
   import jax
   import mjx_envs
   from mjx_envs.config import parse_overrides
@@ -84,7 +85,8 @@ def load_run(run_dir: Path, backend: str, mesh=None):
     raise EvalError(f"{run_dir} has no checkpoint (train longer, or check --out)")
   agent_cfg = AgentConfig.from_dict(cfg)
   try:
-    env = mjx_envs.make(env_name, backend=backend, **parse_overrides(cfg.get("env_set", ())))
+    env = mjx_envs.make(env_name, backend=backend, max_envs=max_envs,
+                        **parse_overrides(cfg.get("env_set", ())))
   except ValueError as e:
     raise EvalError(f"{cfg_path}: bad env_set ({e})") from None
   # restored on one device: the sweep needs only the weights and the normaliser
@@ -139,10 +141,17 @@ def evaluate(args: EvalArgs) -> int:
     mesh = sharding.make_mesh(args.devices)
   except ValueError as e:
     raise EvalError(str(e)) from None
-  env, agent, ts, epoch = load_run(run_dir, args.backend, mesh)
+  from mjx_envs.backends import resolve_backend
+  try:
+    backend = resolve_backend(args.backend)
+  except ValueError as e:
+    raise EvalError(str(e)) from None
+  if backend == "warp" and mesh is not None:
+    raise EvalError("the warp backend runs on one device (--devices 1)")
+  chunk = args.chunk or (8192 if backend in ("mjx", "warp") else 512)
+  env, agent, ts, epoch = load_run(run_dir, backend, mesh, max_envs=min(chunk, args.episodes))
   out = Path(args.out) if args.out else run_dir / "eval"
   (out / "figures").mkdir(parents=True, exist_ok=True)
-  chunk = args.chunk or (8192 if env.backend == "mjx" else 512)
   record = min(args.record_steps, args.episodes)
   print(f"eval {env.name} (epoch {epoch}) on {env.backend}: {args.episodes:,} episodes in "
         f"chunks of {min(chunk, args.episodes)} -> {out}", file=sys.stderr)

@@ -21,6 +21,8 @@ import tyro
 BACKEND_DEFAULTS = {
     "mjx": dict(num_envs=8192, n_cycles=10, n_batches=200, batch_size=8192,
                 buffer_size=10_000_000, target_update_every=10),
+    "warp": dict(num_envs=8192, n_cycles=10, n_batches=200, batch_size=8192,
+                 buffer_size=10_000_000, target_update_every=10),
     "native": dict(num_envs=64, n_cycles=10, n_batches=32, batch_size=256,
                    buffer_size=1_000_000, target_update_every=0),
 }
@@ -31,12 +33,14 @@ class TrainArgs:
   env: str = "wall"
   """Env name (see mjx_envs.names())."""
   backend: str = "auto"
-  """Physics backend: auto (mjx on a GPU, native on a CPU), mjx or native."""
+  """Physics backend: auto (mjx on a GPU, native on a CPU), mjx, warp (MuJoCo Warp through MJX,
+  one GPU; needs warp-lang) or native."""
   env_set: tuple[str, ...] = ()
   """Env config overrides KEY=VALUE (mjx_envs.config.TaskConfig fields), e.g.
   --env-set box_solref="(0.02,0.25)" n_substeps=6; saved with the run, used by eval.py."""
   num_envs: int | None = None
-  """Episodes collected in parallel per cycle (default per backend: mjx 8192, native 64)."""
+  """Episodes collected in parallel per cycle (default per backend: mjx and warp 8192,
+  native 64)."""
   total_steps: int = 100_000_000
   """Exploration env steps to train for (rounded up to whole epochs)."""
   seed: int = 0
@@ -164,8 +168,12 @@ def run(args: TrainArgs) -> int:
     raise UsageError(f"--init-from: no checkpoints in {args.init_from}")
 
   agent_cfg = AgentConfig.from_dict(cfg)
+  if backend == "warp" and args.devices not in (None, 1):
+    raise UsageError("the warp backend runs on one device (--devices 1)")
   try:
+    # warp sizes its contact pool for the most envs of one rollout: exploration plus test
     env = mjx_envs.make(cfg["env"], backend=backend, native_threads=cfg["native_threads"],
+                        max_envs=cfg["num_envs"] + cfg["num_test_envs"],
                         **parse_overrides(cfg.get("env_set", ())))
   except ValueError as e:
     raise UsageError(f"--env-set: {e}") from None
@@ -210,6 +218,7 @@ def run(args: TrainArgs) -> int:
         f"{steps_per_epoch:,} env steps -> {run_dir}", file=sys.stderr)
   t0 = time.perf_counter()
   epoch_fn = agent.jit_epoch(like=ts).lower(ts).compile()
+  env.physics.build_kernels()  # warp's kernels, built at first launch
   compile_s = time.perf_counter() - t0
   print(f"compiled the epoch program in {compile_s:.1f} s", file=sys.stderr)
   with (run_dir / "compile_times.csv").open("a") as f:

@@ -84,7 +84,8 @@ def main(args: Args) -> dict:
   unknown = set(args.forms) - set(FORMS)
   if unknown:
     raise SystemExit(f"compile_epoch.py: unknown form(s) {sorted(unknown)}; valid: {FORMS}")
-  env = mjx_envs.make(args.env, backend=args.backend, **parse_overrides(args.set))
+  env = mjx_envs.make(args.env, backend=args.backend,
+                      max_envs=args.num_envs + args.num_test_envs, **parse_overrides(args.set))
   cfg = AgentConfig(num_envs=args.num_envs, num_test_envs=args.num_test_envs,
                     n_cycles=args.n_cycles, n_batches=args.n_batches,
                     batch_size=args.batch_size, buffer_size=args.buffer_size)

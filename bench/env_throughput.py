@@ -32,7 +32,7 @@ class Args:
   env: str = "wall"
   """Registered env name."""
   backend: str = "auto"
-  """auto | mjx | native."""
+  """auto | mjx | warp | native."""
   batch: tuple[int, ...] = (1024,)
   """Numbers of envs stepped at once (one row each)."""
   seconds: float = 5.0
@@ -97,6 +97,7 @@ def measure(env, batch: int, seconds: float, steps: int | None = None,
   key = jax.random.PRNGKey(0)
   t0 = time.perf_counter()
   compiled = jax.jit(fn).lower(key).compile()
+  env.physics.build_kernels()  # warp builds its kernels at first launch: part of the compile
   compile_s = time.perf_counter() - t0
   with exclusive(lock_path):
     jax.block_until_ready(compiled(key))  # warm-up
@@ -123,7 +124,7 @@ def measure(env, batch: int, seconds: float, steps: int | None = None,
 def main(args: Args) -> None:
   overrides = parse_overrides(args.set)
   env = mjx_envs.make(args.env, backend=args.backend, native_threads=args.native_threads,
-                      **overrides)
+                      max_envs=max(args.batch), **overrides)
   rows = []
   for b in args.batch:
     rows.append(measure(env, b, args.seconds, args.steps, overrides, args.measure_lock))

@@ -1,10 +1,12 @@
 #!/usr/bin/env bash
 # The GPU measurements of BENCHMARKS.md and RESULTS.md; logs flat under ${OUT:-bench_out}/.
-#   bash bench/gpu_measurements.sh PART...  (PART: variants flags train train_full compile push
-#                                           wall eval)
+#   bash bench/gpu_measurements.sh PART...  (PART: variants flags warp train train_full compile
+#                                           push wall eval)
 # variants: MJX physics of wall for several scene/solver settings and a phase profile, all
 #           compiled in parallel processes and timed one at a time (bench --measure-lock);
 # flags:    the same for XLA flag candidates (FLAG_VARIANTS), at the training and eval batches;
+# warp:     wall physics on MuJoCo Warp (through MJX) and on MJX's JAX pipeline, at the
+#           training and eval batches, compiled in parallel and timed one at a time;
 # train:    bench/train_throughput.py --update-only at batch 8192 and 32768 (train_full: every
 #           phase of a cycle with the mjx training defaults);
 # compile:  bench/compile_epoch.py (test in or after the cycles) at the sizes of an 8192-env
@@ -18,7 +20,8 @@
 # alone. The part `resume` does that at its place in the list (e.g. bg:wall train resume eval);
 # otherwise it happens after the last part.
 # eval runs EVAL_EPISODES (default 500000), EVAL_CHUNK (default 25000) episodes per program,
-# with EVAL_SET (KEY=VALUE env overrides added to the run's) for a timing with other physics.
+# with EVAL_SET (KEY=VALUE env overrides added to the run's) for a timing with other physics,
+# on EVAL_BACKEND (default auto).
 # Run directories live under RUNS (default /tmp/runs): checkpoints hold the replay and are big.
 set -uo pipefail
 out="${OUT:-bench_out}"
@@ -87,6 +90,15 @@ for part in "$@"; do
     wait "${pids[@]}" $!
     for f in "$runs"/flags_*.log; do echo "### $f"; cat "$f"; done > "$out/flags.log"
     ;;
+  warp)
+    lock="$out/.lock"; : > "$lock"
+    E="python3 bench/env_throughput.py --env wall --seconds 6 --json --measure-lock $lock"
+    $E --backend warp --batch 8192 25000 50000 > "$out/warp_throughput.json" 2> "$out/warp_throughput.err" &
+    $E --backend mjx --batch 8192 25000 > "$out/warp_mjx_throughput.json" 2> "$out/warp_mjx_throughput.err" &
+    wait
+    cat "$out/warp_throughput.json" "$out/warp_mjx_throughput.json"
+    grep -v "^Module" "$out/warp_throughput.err" | tail -5
+    ;;
   train)  # gradient steps alone (no env program to compile), at two batch sizes
     for b in 8192 32768; do
       python3 bench/train_throughput.py --env wall --backend mjx --update-only --num-envs 1024 \
@@ -129,18 +141,19 @@ for part in "$@"; do
     finish_training "$task"
     ;;
   eval)
-    src="${EVAL_RUN:-$runs/wall}"; tag=eval
+    src="${EVAL_RUN:-$runs/wall}"; backend="${EVAL_BACKEND:-auto}"
+    tag=eval; [[ $backend != auto ]] && tag="eval_$backend"
     if [[ -n "${EVAL_SET:-}" ]]; then  # the run with a config that adds the overrides
-      tag=eval_set; rm -rf "$runs/eval_set_run"; mkdir -p "$runs/eval_set_run"
+      tag="${tag}_set"; rm -rf "$runs/eval_set_run"; mkdir -p "$runs/eval_set_run"
       cp "$src/config.json" "$runs/eval_set_run/"  # the checkpoints (GBs) are linked
       ln -s "$(realpath "$src/checkpoints")" "$runs/eval_set_run/checkpoints"
       python3 -c "import json,sys; p='$runs/eval_set_run/config.json'; c=json.load(open(p)); \
 c['env_set']=list(c.get('env_set',[]))+sys.argv[1:]; json.dump(c,open(p,'w'))" $EVAL_SET
       src="$runs/eval_set_run"
     fi
-    python3 eval.py "$src" --episodes "${EVAL_EPISODES:-500000}" --record-steps 2000 \
-      --chunk "${EVAL_CHUNK:-25000}" --out "$runs/$tag" > "$out/$tag.log" 2>&1
-    tr '\r' '\n' < "$out/$tag.log" | tail -12
+    python3 eval.py "$src" --backend "$backend" --episodes "${EVAL_EPISODES:-500000}" \
+      --record-steps 2000 --chunk "${EVAL_CHUNK:-25000}" --out "$runs/$tag" > "$out/$tag.log" 2>&1
+    tr '\r' '\n' < "$out/$tag.log" | grep -v "^Module" | tail -12
     cp "$runs/$tag/summary.csv" "$out/${tag}_summary.csv" 2>/dev/null
     ;;
   resume) resume_bg ;;

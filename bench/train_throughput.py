@@ -113,7 +113,8 @@ def report(args: Args, result: dict) -> dict:
 
 
 def main(args: Args) -> dict:
-  env = mjx_envs.make(args.env, backend=args.backend, **parse_overrides(args.set))
+  env = mjx_envs.make(args.env, backend=args.backend, max_envs=args.num_envs + 1,
+                      **parse_overrides(args.set))
   cfg = AgentConfig(num_envs=args.num_envs, num_test_envs=1, n_batches=args.n_batches,
                     batch_size=args.batch_size, buffer_size=args.buffer_size)
   agent = DDPGHER(env, cfg)

@@ -76,6 +76,7 @@ def sweep(env, actor, params, norm_o, norm_g, episodes: int, chunk: int, key, re
   t0 = time.perf_counter()
   with concurrent.futures.ThreadPoolExecutor(len(fns)) as pool:
     compiled = list(pool.map(lambda f: f.lower(params, norm_o, norm_g, key).compile(), fns))
+  env.physics.build_kernels()  # warp's kernels: a compile, not part of the sweep
   timing["compile_s"] = time.perf_counter() - t0
   run, run_rec = compiled[0], (compiled[1] if len(compiled) > 1 else None)
   t0 = timing["start"] = time.perf_counter()

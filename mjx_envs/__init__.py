@@ -16,14 +16,17 @@ def names() -> list[str]:
   return list(DEFAULT_CONFIGS)
 
 
-def make(name: str, backend: str = "auto", native_threads: int = 0, **overrides) -> Env:
+def make(name: str, backend: str = "auto", native_threads: int = 0, max_envs: int = 0,
+         **overrides) -> Env:
   """The env `name` with its default config updated by `overrides` (TaskConfig fields).
 
-  backend: "auto" (mjx where JAX sees a GPU, else native), "mjx" or "native".
+  backend: "auto" (mjx where JAX sees a GPU, else native), "mjx", "warp" (MuJoCo Warp through
+    MJX; needs warp-lang) or "native".
   native_threads: CPU threads of the native backend (0: all).
+  max_envs: warp only: the most envs reset or stepped in one vmapped call.
   """
   cfg = default_config(name).replace(**overrides)
-  return Env(name, cfg, backend=backend, native_threads=native_threads)
+  return Env(name, cfg, backend=backend, native_threads=native_threads, max_envs=max_envs)
 
 
 __all__ = ["Env", "State", "TaskConfig", "default_config", "make", "names"]

@@ -33,7 +33,7 @@ class Env:
   action_size = 4
 
   def __init__(self, name: str, config: TaskConfig, backend: str = "auto",
-               native_threads: int = 0):
+               native_threads: int = 0, max_envs: int = 0):
     self.name = name
     self.config = config
     self.backend = resolve_backend(backend)
@@ -43,7 +43,8 @@ class Env:
     self.dt = config.dt
     self.physics = make_physics(self.backend, self.mj_model, config.n_substeps, GRIPPER_QUAT,
                                 native_threads,
-                                sensors_last_substep_only=config.sensors_last_substep_only)
+                                sensors_last_substep_only=config.sensors_last_substep_only,
+                                max_envs=max_envs)
     self.observation_size = {True: 19 if config.drop_box_rotation else 25,
                              False: 10}[config.has_object]
     self._ws_low = jnp.asarray(config.workspace_low, jnp.float32)

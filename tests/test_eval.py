@@ -11,7 +11,8 @@ import numpy as np
 import pytest
 
 from evaluation import behaviour, figures, tables
-from scripted import episode_records, native_env, reset_with_box, run_script_fingers
+from evaluation.scripted import (episode_records, grab_plan, native_env, punch_plan, push_plan,
+                                 reset_with_box, run_script_fingers)
 
 ROOT = Path(__file__).resolve().parents[1]
 STRATEGY = {name: code for code, name in enumerate(behaviour.STRATEGIES)}
@@ -26,11 +27,7 @@ def _summary(env, plan, box_xy=(0.10, 0.0)):
 
 def test_grasp_lift_throw_is_a_grab():
   env = native_env("wall")
-  z = env.scene.box_rest_z
-  plan = ([((0.10, 0, 0.50), 1.0)] * 4 + [((0.10, 0, z + 0.005), 1.0)] * 4
-          + [((0.10, 0, z + 0.005), -1.0)] * 3 + [((0.10, 0, 0.60), -1.0)] * 5
-          + [((0.20, 0, 0.65), -1.0)] * 2 + [((0.20, 0, 0.65), 1.0)] * 6)
-  s, flags = _summary(env, plan)
+  s, flags = _summary(env, grab_plan(env.scene.box_rest_z))
   assert flags["grasped"].any()
   assert int(s["strategy"]) == STRATEGY["grab"] and int(s["attempts"]) == 1
   assert float(s["box_peak_height"]) > 0.1
@@ -38,9 +35,7 @@ def test_grasp_lift_throw_is_a_grab():
 
 def test_press_and_release_strike_over_the_wall_is_a_punch():
   env = native_env("wall")
-  plan = ([((0.10, 0, 0.50), -1.0)] * 4 + [((0.10, 0, 0.40), -1.0)] * 4
-          + [((0.10, 0, 0.70), -1.0)] * 14)
-  s, flags = _summary(env, plan)
+  s, flags = _summary(env, punch_plan())
   assert not flags["grasped"].any()
   assert int(s["strategy"]) == STRATEGY["punch"] and bool(s["crossed_barrier"])
   assert int(s["attempts"]) >= 1
@@ -48,10 +43,7 @@ def test_press_and_release_strike_over_the_wall_is_a_punch():
 
 def test_slow_push_along_the_table_is_a_push():
   env = native_env("wall")
-  z = env.scene.box_rest_z
-  plan = ([((0.03, 0, 0.50), -1.0)] * 2 + [((0.03, 0, z), -1.0)] * 3
-          + [((0.03 + 0.012 * i, 0, z), -1.0) for i in range(1, 12)])
-  s, flags = _summary(env, plan)
+  s, flags = _summary(env, push_plan(env.scene.box_rest_z))
   assert flags["touching"].any() and not flags["grasped"].any()
   assert float(s["box_peak_height"]) < behaviour.LAUNCH_HEIGHT  # hops, no launch
   assert int(s["strategy"]) == STRATEGY["push"]

@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 import mjx_envs
-from scripted import goto_action, native_env
+from evaluation.scripted import approach_and_push, native_env
 
 N_ENVS = 2
 N_STEPS = 14
@@ -32,22 +32,8 @@ def mjx_fns():
 
 def _native_rollout(keys):
   env = native_env("wall")
-  step = jax.jit(jax.vmap(env.step))
-  state = jax.jit(jax.vmap(env.reset))(keys)
-  states, actions = [state], []
-  for t in range(N_STEPS):
-    obs = np.asarray(state.obs["observation"])
-    grip, box = obs[:, :3], obs[:, 3:6]
-    # over the box, down beside it, then push it along +x
-    aim = box + np.array([-0.06, 0.0, 0.06 if t < 5 else 0.0])
-    gain = 1.0
-    if t >= 8:  # a slow push: fast impacts on the soft box are chaotic in both backends
-      aim, gain = box + np.array([0.05, 0.0, 0.0]), 0.3
-    a = np.stack([goto_action(g, p, finger=-1.0, gain=gain) for g, p in zip(grip, aim)])
-    actions.append(a)
-    state = step(state, jnp.asarray(a))
-    states.append(state)
-  return states, actions
+  return approach_and_push(jax.jit(jax.vmap(env.reset)), jax.jit(jax.vmap(env.step)), keys,
+                           N_STEPS)
 
 
 def test_mjx_reset_and_step_shapes(mjx_fns):

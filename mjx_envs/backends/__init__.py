@@ -1,7 +1,9 @@
-"""Physics backends: the same MJCF stepped by MJX (JAX) or by native MuJoCo threads.
+"""Physics backends: the same MJCF stepped by MJX (JAX), MuJoCo Warp (through MJX) or native
+MuJoCo threads.
 
-Both expose `reset(qpos, mocap_pos, ctrl) -> data`, `step(data, ctrl, mocap_pos) -> data` and
-`sensordata(data)`, pure functions of arrays for one env that work under jit and vmap. After a
+All expose `reset(qpos, mocap_pos, ctrl) -> data`, `step(data, ctrl, mocap_pos) -> data` and
+`sensordata(data)`, pure functions of arrays for one env that work under jit and vmap, and
+`build_kernels()`, which builds what a backend compiles at first launch (warp's kernels). After a
 step, sensordata describes the state at the start of the last substep, as mj_step leaves it.
 """
 
@@ -9,7 +11,7 @@ from __future__ import annotations
 
 import jax
 
-BACKENDS = ("auto", "mjx", "native")
+BACKENDS = ("auto", "mjx", "warp", "native")
 
 
 def resolve_backend(backend: str) -> str:
@@ -22,11 +24,20 @@ def resolve_backend(backend: str) -> str:
 
 
 def make_physics(backend: str, mj_model, n_substeps: int, mocap_quat, native_threads: int = 0,
-                 *, sensors_last_substep_only: bool):
+                 *, sensors_last_substep_only: bool, max_envs: int = 0):
   backend = resolve_backend(backend)
-  if backend == "mjx":
+  if backend in ("mjx", "warp"):
+    if backend == "warp":
+      _require_warp()
     from mjx_envs.backends.mjx_backend import MjxPhysics
     return MjxPhysics(mj_model, n_substeps, mocap_quat,
-                      sensors_last_substep_only=sensors_last_substep_only)
+                      sensors_last_substep_only=sensors_last_substep_only,
+                      impl={"mjx": "jax", "warp": "warp"}[backend], max_envs=max_envs)
   from mjx_envs.backends.native_backend import NativePhysics
   return NativePhysics(mj_model, n_substeps, mocap_quat, native_threads)
+
+
+def _require_warp():
+  import importlib.util
+  if importlib.util.find_spec("warp") is None:
+    raise ValueError("the warp backend needs warp-lang: pip install -e \".[warp]\"")

@@ -1,4 +1,11 @@
-"""MJX backend: the physics as a JAX program (vmapped over envs, for the GPU)."""
+"""MJX backends: the physics as a JAX program, vmapped over envs, for the GPU.
+
+`impl="jax"` is MJX's pure-JAX pipeline, which computes a fixed set of contact slots at every
+substep; `impl="warp"` runs MuJoCo Warp's CUDA kernels through MJX, a port of native MuJoCo
+that computes only the contacts it finds (its box-box contact normals can differ from native's:
+BENCHMARKS.md, Backend agreement). Warp keeps one contact pool shared by every env of a vmapped
+call, so it is sized for `max_envs` envs at construction.
+"""
 
 from __future__ import annotations
 
@@ -8,24 +15,36 @@ import mujoco
 import numpy as np
 from mujoco import mjx
 
+# Warp's contact pool holds this many contacts per env on average over a batch (the JAX
+# pipeline's wall scene has 32 slots, of which a few are active at a time), and each env has
+# room for this many constraint rows (a pyramidal condim-4 contact takes 6).
+WARP_CONTACTS_PER_ENV = 32
+WARP_ROWS_PER_ENV = 256
+
 
 class MjxPhysics:
-  name = "mjx"
 
   def __init__(self, mj_model: mujoco.MjModel, n_substeps: int, mocap_quat: np.ndarray,
-               *, sensors_last_substep_only: bool):
+               *, sensors_last_substep_only: bool, impl: str = "jax", max_envs: int = 0):
+    self.name = {"jax": "mjx", "warp": "warp"}[impl]
     self.n_substeps = n_substeps
-    self.model = mjx.put_model(mj_model, impl="jax")
+    self.max_envs = max_envs
+    if impl == "warp":
+      self.model, self._data0 = _warp_model_and_data(mj_model, max_envs)
+    else:
+      self.model = mjx.put_model(mj_model, impl="jax")
+      self._data0 = mjx.make_data(self.model, impl="jax")
     # Sensors are read only after the last substep: the others may skip them (a second,
     # sensor-less copy of the step in the program).
     self._model_no_sensors = self.model.replace(opt=self.model.opt.replace(
         disableflags=self.model.opt.disableflags | mjx.DisableBit.SENSOR)) \
         if sensors_last_substep_only else None
-    self._data0 = mjx.make_data(self.model, impl="jax")
     self._mocap_quat = jnp.asarray(mocap_quat, jnp.float32)[None]
     self._nv = mj_model.nv
 
   def reset(self, qpos, mocap_pos, ctrl) -> mjx.Data:
+    if self.name == "warp":
+      qpos = _batch_at_most(self.max_envs)(qpos)
     d = self._data0.replace(
         qpos=qpos, qvel=jnp.zeros(self._nv, jnp.float32), ctrl=ctrl,
         mocap_pos=mocap_pos[None], mocap_quat=self._mocap_quat)
@@ -42,3 +61,47 @@ class MjxPhysics:
   @staticmethod
   def sensordata(d: mjx.Data):
     return d.sensordata
+
+  def build_kernels(self) -> None:
+    """Warp builds its CUDA kernels (or loads them from its cache) at their first launch, not
+    when XLA compiles the program around them: one env's reset and step here launch them all,
+    so that a timing after this is of the steps alone."""
+    if self.name != "warp":
+      return
+    ctrl, mocap = jnp.zeros_like(self._data0.ctrl), jnp.zeros(3, jnp.float32)
+    run = jax.jit(lambda q: self.step(self.reset(q, mocap, ctrl), ctrl, mocap))
+    jax.block_until_ready(run(self._data0.qpos).qpos)
+
+
+def _warp_model_and_data(mj_model: mujoco.MjModel, max_envs: int):
+  if max_envs < 1:
+    raise ValueError("the warp backend needs max_envs (the most envs stepped in one vmapped "
+                     "call) to size its contact pool")
+  import warp
+  from mujoco.mjx.third_party.mujoco_warp import OverflowType
+  warp.config.quiet = True  # no start-up banner or kernel-load lines on stdout (JSON output)
+  warp.config.log_level = warp.LOG_WARNING
+  model = mjx.put_model(mj_model, impl="warp")
+  # warn of overflowing pools, not of the solver's deliberately few iterations
+  warn = OverflowType.ALL & ~OverflowType.ITERATIONS & ~OverflowType.LS_ITERATIONS
+  model = model.tree_replace({"opt._impl.warn_overflow": int(warn)})
+  data = mjx.make_data(mj_model, impl="warp", naconmax=max_envs * WARP_CONTACTS_PER_ENV,
+                       njmax=WARP_ROWS_PER_ENV)
+  return model, data
+
+
+def _batch_at_most(max_envs: int):
+  """Identity that refuses, while tracing, a vmap over more than max_envs envs."""
+
+  @jax.custom_batching.custom_vmap
+  def check(x):
+    return x
+
+  @check.def_vmap
+  def rule(axis_size, in_batched, x):
+    if axis_size > max_envs:
+      raise ValueError(f"the warp backend was built for at most {max_envs} envs per vmapped "
+                       f"call (its contact pool), got {axis_size}")
+    return x, in_batched[0]
+
+  return check

@@ -112,6 +112,9 @@ class NativePhysics:
                             d.warmstart_bits, ctrl, mocap_pos, vmap_method="broadcast_all")
     return NativeData(*out)
 
+  def build_kernels(self) -> None:
+    """Nothing is built at first use (the backend protocol's hook for warp)."""
+
   @staticmethod
   def sensordata(d: NativeData):
     return d.sensordata

@@ -1,4 +1,5 @@
-"""Scripted gripper motions for behaviour tests (native backend, one env)."""
+"""Scripted gripper episodes with known outcomes: the reference behaviours of the label tests
+and of `bench/backend_agreement.py` (one env, or a vmapped batch where said)."""
 
 from __future__ import annotations
 
@@ -74,3 +75,45 @@ def episode_records(states):
   after = states[1:]
   flags = {k: np.array([bool(s.info[k]) for s in after]) for k in after[0].info}
   return flags, box_positions(states), np.array([float(s.reward) for s in after])
+
+
+# Scripted episodes of the wall scene, box at x = 0.10: (grip target, finger action) per step.
+def grab_plan(box_rest_z):
+  """Grasp, lift, carry over the wall and let go: a grab."""
+  z = box_rest_z
+  return ([((0.10, 0, 0.50), 1.0)] * 4 + [((0.10, 0, z + 0.005), 1.0)] * 4
+          + [((0.10, 0, z + 0.005), -1.0)] * 3 + [((0.10, 0, 0.60), -1.0)] * 5
+          + [((0.20, 0, 0.65), -1.0)] * 2 + [((0.20, 0, 0.65), 1.0)] * 6)
+
+
+def punch_plan(press_x=0.10):
+  """Press the soft box down with closed fingers at x = press_x and pull away: it springs over
+  the wall."""
+  return ([((press_x, 0, 0.50), -1.0)] * 4 + [((press_x, 0, 0.40), -1.0)] * 4
+          + [((press_x, 0, 0.70), -1.0)] * 14)
+
+
+def push_plan(box_rest_z):
+  """Down beside the box (at x = 0.03), then slowly along +x: a push."""
+  z = box_rest_z
+  return ([((0.03, 0, 0.50), -1.0)] * 2 + [((0.03, 0, z), -1.0)] * 3
+          + [((0.03 + 0.012 * i, 0, z), -1.0) for i in range(1, 12)])
+
+
+def approach_and_push(reset, step, keys, n_steps):
+  """Over the box, down beside it, then a slow push along +x, for a vmapped batch: the states
+  (n_steps + 1) and the actions, which depend on the observations."""
+  state = reset(keys)
+  states, actions = [state], []
+  for t in range(n_steps):
+    obs = np.asarray(state.obs["observation"])
+    grip, box = obs[:, :3], obs[:, 3:6]
+    aim = box + np.array([-0.06, 0.0, 0.06 if t < 5 else 0.0])
+    gain = 1.0
+    if t >= 8:  # a slow push: fast impacts on the soft box are chaotic in every backend
+      aim, gain = box + np.array([0.05, 0.0, 0.0]), 0.3
+    a = np.stack([goto_action(g, p, finger=-1.0, gain=gain) for g, p in zip(grip, aim)])
+    actions.append(a)
+    state = step(state, jnp.asarray(a))
+    states.append(state)
+  return states, actions
