@@ -27,17 +27,9 @@ def make_physics(backend: str, mj_model, n_substeps: int, mocap_quat, native_thr
                  *, sensors_last_substep_only: bool, max_envs: int = 0):
   backend = resolve_backend(backend)
   if backend in ("mjx", "warp"):
-    if backend == "warp":
-      _require_warp()
     from mjx_envs.backends.mjx_backend import MjxPhysics
     return MjxPhysics(mj_model, n_substeps, mocap_quat,
-                      sensors_last_substep_only=sensors_last_substep_only,
-                      impl={"mjx": "jax", "warp": "warp"}[backend], max_envs=max_envs)
+                      sensors_last_substep_only=sensors_last_substep_only, backend=backend,
+                      max_envs=max_envs)
   from mjx_envs.backends.native_backend import NativePhysics
   return NativePhysics(mj_model, n_substeps, mocap_quat, native_threads)
-
-
-def _require_warp():
-  import importlib.util
-  if importlib.util.find_spec("warp") is None:
-    raise ValueError("the warp backend needs warp-lang: pip install -e \".[warp]\"")

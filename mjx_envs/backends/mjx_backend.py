@@ -1,7 +1,7 @@
 """MJX backends: the physics as a JAX program, vmapped over envs, for the GPU.
 
-`impl="jax"` is MJX's pure-JAX pipeline, which computes a fixed set of contact slots at every
-substep; `impl="warp"` runs MuJoCo Warp's CUDA kernels through MJX, a port of native MuJoCo
+`mjx` is MJX's pure-JAX pipeline, which computes a fixed set of contact slots at every
+substep; `warp` runs MuJoCo Warp's CUDA kernels through MJX, a port of native MuJoCo
 that computes only the contacts it finds (its box-box contact normals can differ from native's:
 BENCHMARKS.md, Backend agreement). Warp keeps one contact pool shared by every env of a vmapped
 call, so it is sized for `max_envs` envs at construction.
@@ -25,12 +25,13 @@ WARP_ROWS_PER_ENV = 256
 class MjxPhysics:
 
   def __init__(self, mj_model: mujoco.MjModel, n_substeps: int, mocap_quat: np.ndarray,
-               *, sensors_last_substep_only: bool, impl: str = "jax", max_envs: int = 0):
-    self.name = {"jax": "mjx", "warp": "warp"}[impl]
+               *, sensors_last_substep_only: bool, backend: str = "mjx", max_envs: int = 0):
+    self.name = backend
     self.n_substeps = n_substeps
-    self.max_envs = max_envs
-    if impl == "warp":
+    self._check_batch = lambda x: x
+    if backend == "warp":
       self.model, self._data0 = _warp_model_and_data(mj_model, max_envs)
+      self._check_batch = _batch_at_most(max_envs)
     else:
       self.model = mjx.put_model(mj_model, impl="jax")
       self._data0 = mjx.make_data(self.model, impl="jax")
@@ -43,10 +44,8 @@ class MjxPhysics:
     self._nv = mj_model.nv
 
   def reset(self, qpos, mocap_pos, ctrl) -> mjx.Data:
-    if self.name == "warp":
-      qpos = _batch_at_most(self.max_envs)(qpos)
     d = self._data0.replace(
-        qpos=qpos, qvel=jnp.zeros(self._nv, jnp.float32), ctrl=ctrl,
+        qpos=self._check_batch(qpos), qvel=jnp.zeros(self._nv, jnp.float32), ctrl=ctrl,
         mocap_pos=mocap_pos[None], mocap_quat=self._mocap_quat)
     return mjx.forward(self.model, d)
 
@@ -77,7 +76,10 @@ def _warp_model_and_data(mj_model: mujoco.MjModel, max_envs: int):
   if max_envs < 1:
     raise ValueError("the warp backend needs max_envs (the most envs stepped in one vmapped "
                      "call) to size its contact pool")
-  import warp
+  try:
+    import warp
+  except ImportError:
+    raise ValueError("the warp backend needs warp-lang: pip install -e \".[warp]\"") from None
   from mujoco.mjx.third_party.mujoco_warp import OverflowType
   warp.config.quiet = True  # no start-up banner or kernel-load lines on stdout (JSON output)
   warp.config.log_level = warp.LOG_WARNING
