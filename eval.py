@@ -37,6 +37,10 @@ class EvalArgs:
   """Seed of the test episodes."""
   devices: int | None = None
   """Devices to shard each chunk over (default: all)."""
+  env_set: tuple[str, ...] = ()
+  """Scene or physics settings KEY=VALUE applied over the run's own (TaskConfig fields: e.g.
+  physics_timestep=0.002 n_substeps=23 solver_iterations=50 box_solref="(0.02,0.25)"), to ask
+  whether the policy's skill survives other physics; written to eval_settings.json."""
 
 
 @dataclasses.dataclass
@@ -61,9 +65,10 @@ class EvalError(Exception):
   """A problem with the inputs, reported as one line."""
 
 
-def load_run(run_dir: Path, backend: str, mesh=None, max_envs: int = 0):
-  """(env, agent, training state) of a run's latest checkpoint; max_envs: the largest vmapped
-  batch the env will see (the warp backend sizes its contact pool for it)."""
+def load_run(run_dir: Path, backend: str, mesh=None, max_envs: int = 0, env_set=()):
+  """(env, agent, training state, epoch) of a run's latest good checkpoint; max_envs: the
+  largest vmapped batch the env will see (the warp backend sizes its contact pool for it);
+  env_set: KEY=VALUE settings applied over the run's own."""
   import jax
   import mjx_envs
   from mjx_envs.config import parse_overrides
@@ -83,19 +88,28 @@ def load_run(run_dir: Path, backend: str, mesh=None, max_envs: int = 0):
     raise EvalError(f"{cfg_path} is unreadable ({e})") from None
   if checkpoint.latest_epoch(run_dir) is None:
     raise EvalError(f"{run_dir} has no checkpoint (train longer, or check --out)")
-  agent_cfg = AgentConfig.from_dict(cfg)
   try:
-    env = mjx_envs.make(env_name, backend=backend, max_envs=max_envs,
-                        **parse_overrides(cfg.get("env_set", ())))
+    agent_cfg = AgentConfig.from_dict(cfg)
+  except (ValueError, TypeError) as e:
+    raise EvalError(f"{cfg_path}: bad agent settings ({e})") from None
+  try:
+    run_overrides = parse_overrides(cfg.get("env_set", ()))
   except ValueError as e:
     raise EvalError(f"{cfg_path}: bad env_set ({e})") from None
+  try:
+    extra = parse_overrides(env_set)
+    env = mjx_envs.make(env_name, backend=backend, max_envs=max_envs,
+                        **{**run_overrides, **extra})
+  except (ValueError, TypeError) as e:
+    raise EvalError(f"--env-set: {e}") from None
   # restored on one device: the sweep needs only the weights and the normaliser
   agent = DDPGHER(env, agent_cfg)
   try:
     epoch, ts = checkpoint.restore(run_dir, agent.init(jax.random.PRNGKey(0)))
-  except Exception as e:  # orbax reports a damaged checkpoint in many ways
-    raise EvalError(f"cannot restore the checkpoint of {run_dir}: {type(e).__name__}: {e}") \
-        from None
+  except checkpoint.CheckpointError as e:
+    raise EvalError(f"cannot restore {run_dir}: {e}") from None
+  if not bool(agent.params_finite(ts)):
+    raise EvalError(f"the checkpoint of epoch {epoch} in {run_dir} holds non-finite weights")
   return env, agent, ts, epoch
 
 
@@ -149,9 +163,11 @@ def evaluate(args: EvalArgs) -> int:
   if backend == "warp" and mesh is not None:
     raise EvalError("the warp backend runs on one device (--devices 1)")
   chunk = args.chunk or (8192 if backend in ("mjx", "warp") else 512)
-  env, agent, ts, epoch = load_run(run_dir, backend, mesh, max_envs=min(chunk, args.episodes))
+  env, agent, ts, epoch = load_run(run_dir, backend, mesh, max_envs=min(chunk, args.episodes),
+                                   env_set=args.env_set)
   out = Path(args.out) if args.out else run_dir / "eval"
   (out / "figures").mkdir(parents=True, exist_ok=True)
+  write_settings(out / "eval_settings.json", run_dir, env, epoch, args)
   record = min(args.record_steps, args.episodes)
   print(f"eval {env.name} (epoch {epoch}) on {env.backend}: {args.episodes:,} episodes in "
         f"chunks of {min(chunk, args.episodes)} -> {out}", file=sys.stderr)
@@ -171,6 +187,11 @@ def evaluate(args: EvalArgs) -> int:
   tables.write_parquet(cols, out / "episodes.parquet")
   table = tables.read_parquet(out / "episodes.parquet")
   rows = tables.write_summary(table, out / "summary.csv")
+  faults = np.asarray(table["physics_fault"], bool)
+  if faults.any():
+    print(f"  {int(faults.sum()):,} episodes had a physics fault: left out of the figures and "
+          "rates (summary.csv counts them)", file=sys.stderr)
+  table = {k: np.asarray(v)[~faults] for k, v in table.items()}
   if records is not None:
     np.savez_compressed(out / "steps.npz", **records)
   figures.return_vs_distance(table, out / "figures" / "return_vs_distance.png")
@@ -185,6 +206,15 @@ def evaluate(args: EvalArgs) -> int:
     print(f"  {r['strategy']:<6} {r['episodes']:>8} episodes  share {r['share']:.3f}  "
           f"success {r['success_rate']:.3f}  return {r['mean_return']:.1f}", file=sys.stderr)
   return 0
+
+
+def write_settings(path: Path, run_dir: Path, env, epoch: int, args: EvalArgs) -> None:
+  """What the sweep ran: the run, its checkpoint, the backend and every scene setting (the
+  run's, with --env-set over them)."""
+  settings = {"run_dir": str(run_dir), "epoch": epoch, "backend": env.backend,
+              "episodes": args.episodes, "seed": args.seed, "env": env.name,
+              "env_set": list(args.env_set), "task_config": dataclasses.asdict(env.config)}
+  path.write_text(json.dumps(settings, indent=1))
 
 
 def render_videos(env, records, n: int, out: Path) -> None:
@@ -210,6 +240,13 @@ def compare(args: CompareArgs) -> int:
   for r in runs:
     if not (r / "metrics.csv").exists():
       raise EvalError(f"{r} has no metrics.csv")
+  import csv
+  for r in runs:
+    with (r / "metrics.csv").open() as f:
+      columns = next(csv.reader(f), [])
+    if args.column not in columns:
+      raise EvalError(f"--column {args.column!r} is not in {r / 'metrics.csv'}; its columns: "
+                      f"{', '.join(columns)}")
   out = Path(args.out)
   out.mkdir(parents=True, exist_ok=True)
   figures.training_curves(runs, out / "training_curves.png", args.column)
@@ -231,11 +268,12 @@ def slim(args: SlimArgs) -> int:
   from agents.config import AgentConfig
   from agents.training import DDPGHER
   src, dst = Path(args.run_dir), Path(args.out)
-  if (dst / "config.json").exists():
-    raise EvalError(f"{dst} already holds a run")
+  if dst.exists() and any(dst.iterdir()):
+    raise EvalError(f"{dst} exists and is not empty (slim writes a new run directory)")
   env, agent, ts, epoch = load_run(src, "auto")
   cfg = json.loads((src / "config.json").read_text())
-  cfg["buffer_size"] = agent.cfg.num_envs * env.episode_length
+  # the smallest replay the settings allow: one cycle of episodes, and one batch
+  cfg["buffer_size"] = max(agent.cfg.num_envs * env.episode_length, agent.cfg.batch_size)
   small = DDPGHER(env, AgentConfig.from_dict(cfg))
   ts = ts.replace(replay=small.init(jax.random.PRNGKey(0)).replay)
   dst.mkdir(parents=True, exist_ok=True)

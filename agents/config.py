@@ -37,6 +37,8 @@ class AgentConfig:
   action_l2: float = 1.0
   """Penalty on (pi / max_u)^2 in the actor loss."""
   hidden: tuple[int, ...] = (256, 256, 256)
+  critic_layer_norm: bool = False
+  """Layer norm in the critic's hidden layers (not in baselines)."""
   max_u: float = 1.0
   random_eps: float = 0.3
   """Probability of a uniform random action during collection."""
@@ -47,6 +49,29 @@ class AgentConfig:
   clip_obs: float = 200.0
   norm_clip: float = 5.0
   norm_eps: float = 0.01
+
+  def __post_init__(self):
+    for name in ("num_envs", "n_cycles", "n_batches", "batch_size", "buffer_size"):
+      if getattr(self, name) < 1:
+        raise ValueError(f"{name} must be at least 1, got {getattr(self, name)}")
+    for name in ("num_test_envs", "replay_k", "target_update_every", "action_l2", "noise_eps",
+                 "norm_eps"):
+      if getattr(self, name) < 0:
+        raise ValueError(f"{name} must be >= 0, got {getattr(self, name)}")
+    for name in ("actor_lr", "critic_lr", "max_u", "norm_clip"):
+      if not getattr(self, name) > 0:
+        raise ValueError(f"{name} must be > 0, got {getattr(self, name)}")
+    for name in ("polyak", "random_eps"):
+      if not 0 <= getattr(self, name) <= 1:
+        raise ValueError(f"{name} must be in [0, 1], got {getattr(self, name)}")
+    if self.gamma is not None and not 0 < self.gamma < 1:
+      raise ValueError(f"gamma must be in (0, 1), got {self.gamma}")
+    if self.noise_eps_range is not None and not 0 <= self.noise_eps_range[0] <= \
+        self.noise_eps_range[1]:
+      raise ValueError(f"noise_eps_range must be (low, high) with 0 <= low <= high, got "
+                       f"{self.noise_eps_range}")
+    if not self.hidden or min(self.hidden) < 1:
+      raise ValueError(f"hidden must be one or more layer widths >= 1, got {self.hidden}")
 
   def discount(self, episode_length: int) -> float:
     return 1.0 - 1.0 / episode_length if self.gamma is None else self.gamma

@@ -5,8 +5,14 @@ from __future__ import annotations
 import csv
 from pathlib import Path
 
-COLUMNS = ["epoch", "env_steps", "wall_time", "test_success", "test_return", "train_success",
-           "train_return", "critic_loss", "actor_loss", "q_mean", "steps_per_s"]
+from evaluation.behaviour import STRATEGIES
+
+# strategy columns: shares of the epoch's test episodes by the labels of
+# evaluation/behaviour.py, and the shares that succeeded with each (empty without a box)
+STRATEGY_COLUMNS = [f"{kind}_{s}" for kind in ("share", "success") for s in STRATEGIES]
+COLUMNS = (["epoch", "env_steps", "wall_time", "test_success", "test_return", "train_success",
+            "train_return", "critic_loss", "actor_loss", "q_mean", "physics_faults",
+            "steps_per_s"] + STRATEGY_COLUMNS)
 
 
 class MetricsLog:
@@ -63,6 +69,10 @@ def progress_line(row: dict, n_epochs: int, total_steps: int) -> str:
   rate = row["env_steps"] / max(row["wall_time"], 1e-9)
   eta = (total_steps - row["env_steps"]) / max(rate, 1e-9)
   bar = "#" * int(20 * done) + "." * (20 - int(20 * done))
+  shares = ""
+  if "share_punch" in row:
+    shares = " | " + " ".join(f"{s} {row['share_' + s]:.2f}" for s in ("punch", "grab", "push"))
   return (f"[{bar}] epoch {row['epoch']}/{n_epochs} {row['env_steps']:,} steps "
           f"{row['steps_per_s']:,.0f} steps/s | test success {row['test_success']:.3f} "
-          f"return {row['test_return']:.1f} | ETA {eta / 60:.1f} min")
+          f"return {row['test_return']:.1f}{shares} | physics faults "
+          f"{int(row.get('physics_faults', 0))} | ETA {eta / 60:.1f} min")

@@ -23,13 +23,18 @@ class Actor(nn.Module):
 
 
 class Critic(nn.Module):
-  """Q(o, g, u) = MLP([o, g, u / max_u])."""
+  """Q(o, g, u) = MLP([o, g, u / max_u]); with layer_norm, each hidden layer is normalised
+  before its ReLU (the critic regularisation of large-batch off-policy recipes)."""
   hidden: Sequence[int] = (256, 256, 256)
   max_u: float = 1.0
+  layer_norm: bool = False
 
   @nn.compact
   def __call__(self, o, g, u):
     x = jnp.concatenate([o, g, u / self.max_u], -1)
     for h in self.hidden:
-      x = nn.relu(nn.Dense(h)(x))
+      x = nn.Dense(h)(x)
+      if self.layer_norm:
+        x = nn.LayerNorm()(x)
+      x = nn.relu(x)
     return nn.Dense(1)(x)[..., 0]

@@ -36,13 +36,23 @@ def init(n_episodes: int, episode_length: int, obs_size: int, goal_size: int,
   return ReplayState(data, jnp.zeros((), jnp.int32), jnp.zeros((), jnp.int32))
 
 
-def insert(state: ReplayState, episodes: Episodes) -> ReplayState:
-  """Write a batch of episodes at the ring position (wrapping around)."""
+def keep_first(episodes: Episodes, keep):
+  """(episodes reordered so that those with keep come first, in order; their count)."""
+  order = jnp.argsort(~keep, stable=True)
+  return jax.tree.map(lambda x: x[order], episodes), keep.sum().astype(jnp.int32)
+
+
+def insert(state: ReplayState, episodes: Episodes, count=None) -> ReplayState:
+  """Write the first `count` episodes of a batch (all if None) at the ring position, wrapping
+  around. With keep_first, the episodes of physics faults never enter the replay."""
   capacity = state.data.g.shape[0]
   n = episodes.g.shape[0]
   if n > capacity:
     raise ValueError(f"a batch of {n} episodes does not fit a replay of {capacity} episodes")
-  idx = (state.insert_at + jnp.arange(n)) % capacity
-  data = jax.tree.map(lambda buf, new: buf.at[idx].set(new), state.data, episodes)
-  return ReplayState(data, (state.insert_at + n) % capacity,
-                     jnp.minimum(state.size + n, capacity))
+  n_new = jnp.asarray(n if count is None else count, jnp.int32)
+  rows = jnp.arange(n)
+  # rows past n_new go to an index past the end, which the scatter drops
+  idx = jnp.where(rows < n_new, (state.insert_at + rows) % capacity, capacity)
+  data = jax.tree.map(lambda buf, new: buf.at[idx].set(new, mode="drop"), state.data, episodes)
+  return ReplayState(data, (state.insert_at + n_new) % capacity,
+                     jnp.minimum(state.size + n_new, capacity))

@@ -10,12 +10,46 @@ from flax import struct
 from agents import normalizer
 from agents.config import AgentConfig
 from agents.replay import Episodes
+from evaluation.behaviour import STRATEGIES, episode_summary
+
+# the per-step flags evaluation.behaviour reads to label an episode
+BEHAVIOUR_FLAGS = ("is_success", "grasped", "touching", "box_on_table", "box_airborne",
+                   "crossed_barrier", "in_ditch", "physics_fault")
+
+
+def strategy_metrics(stats: RolloutStats) -> dict:
+  """share_S: the share of the episodes (without a physics fault) whose strategy is S;
+  success_S: the share that succeeded with S (they add up to the success rate)."""
+  out = {}
+  for code, name in enumerate(STRATEGIES):
+    is_s = (stats.strategy == code).astype(jnp.float32)
+    out[f"share_{name}"] = stats.clean_mean(is_s)
+    out[f"success_{name}"] = stats.clean_mean(is_s * stats.success)
+  return out
+
+
+def _labels(env, flags, ag, reward, n_test: int):
+  """Strategy codes of the test episodes: flags (T, n_test) each, ag (T + 1, n_test, 3),
+  reward (T, n_test)."""
+  config = getattr(env, "config", None)
+  if not (getattr(config, "has_object", False) and set(BEHAVIOUR_FLAGS) <= set(flags)):
+    return jnp.full((n_test,), -1, jnp.int32)
+  label = lambda f, b, r: episode_summary(f, b, r, float(env.scene.box_rest_z))["strategy"]
+  swap = lambda x: x.swapaxes(0, 1)
+  return jax.vmap(label)(jax.tree.map(swap, flags), swap(ag), swap(reward)).astype(jnp.int32)
 
 
 @struct.dataclass
 class RolloutStats:
   success: jax.Array  # (n,) success at the final step
   ret: jax.Array      # (n,) sum of rewards
+  fault: jax.Array    # (n,) bool: a physics fault in the episode (kept out of the means)
+  strategy: jax.Array  # (n,) int32: code of evaluation.behaviour.STRATEGIES (-1: no box)
+
+  def clean_mean(self, x):
+    """Mean of x over the episodes without a physics fault (0 if there are none)."""
+    clean = ~self.fault
+    return jnp.where(clean, x, 0.0).sum() / jnp.maximum(clean.sum(), 1)
 
 
 def exploration_actions(key, u, noise_std, random_eps, cfg: AgentConfig):
@@ -57,15 +91,23 @@ def rollout(env, actor, actor_params, norm_o, norm_g, key, n_explore: int, n_tes
   def body(state, k):
     u = policy(state.obs, k)
     nxt = constrain(jax.vmap(env.step)(state, u))
-    return nxt, (state.obs["observation"], state.obs["achieved_goal"], u, nxt.reward)
+    test_flags = {f: nxt.info[f][n_explore:] for f in BEHAVIOUR_FLAGS if f in nxt.info}
+    return nxt, (state.obs["observation"], state.obs["achieved_goal"], u, nxt.reward,
+                 test_flags)
 
-  final, (o, ag, u, r) = jax.lax.scan(body, state, jax.random.split(k_steps, env.episode_length))
-  stats = RolloutStats(success=final.info["is_success"].astype(jnp.float32), ret=r.sum(0))
+  final, (o, ag, u, r, test_flags) = jax.lax.scan(
+      body, state, jax.random.split(k_steps, env.episode_length))
+  fault = final.info.get("physics_fault", jnp.zeros(n, bool))  # sticky within an episode
+  all_ag = jnp.concatenate([ag, final.obs["achieved_goal"][None]], 0)
+  test_strategy = _labels(env, test_flags, all_ag[:, n_explore:], r[:, n_explore:], n_test)
+  strategy = jnp.concatenate([jnp.full((n_explore,), -1, jnp.int32), test_strategy])
+  stats = RolloutStats(success=final.info["is_success"].astype(jnp.float32), ret=r.sum(0),
+                       fault=fault, strategy=strategy)
   explore_stats = jax.tree.map(lambda x: x[:n_explore], stats)
   test_stats = jax.tree.map(lambda x: x[n_explore:], stats)
   explored = lambda x: x[:, :n_explore]  # (time, env, ...) -> the exploration episodes
   obs = jnp.concatenate([explored(o), final.obs["observation"][None, :n_explore]], 0)
-  ags = jnp.concatenate([explored(ag), final.obs["achieved_goal"][None, :n_explore]], 0)
+  ags = explored(all_ag)
   episodes = constrain(Episodes(obs=obs.swapaxes(0, 1), ag=ags.swapaxes(0, 1),
                                 g=final.obs["desired_goal"][:n_explore],
                                 u=explored(u).swapaxes(0, 1)))

@@ -12,10 +12,12 @@ from flax import struct
 from agents import her, losses, normalizer, replay, sharding
 from agents.config import AgentConfig
 from agents.networks import Actor, Critic
-from agents.rollout import rollout
+from agents.rollout import rollout, strategy_metrics
 
 
 REPLAY_ALIGN = 8
+# epoch metrics that are counts over its cycles (the others are the cycles' means)
+SUMMED_METRICS = ("physics_faults",)
 
 
 @struct.dataclass
@@ -65,7 +67,7 @@ class DDPGHER:
       raise ValueError(f"batch_size={cfg.batch_size} is larger than buffer_size={cfg.buffer_size}")
     her.relabel_probability(cfg.replay_strategy, cfg.replay_k)  # validates the strategy
     self.actor = Actor(env.action_size, tuple(cfg.hidden), cfg.max_u)
-    self.critic = Critic(tuple(cfg.hidden), cfg.max_u)
+    self.critic = Critic(tuple(cfg.hidden), cfg.max_u, cfg.critic_layer_norm)
     self.actor_tx = optax.adam(cfg.actor_lr)
     self.critic_tx = optax.adam(cfg.critic_lr)
     self.trace_count = 0  # times the cycles were traced (a Python side effect)
@@ -126,23 +128,32 @@ class DDPGHER:
 
   # Cycle and epoch -------------------------------------------------------------------------
 
+  def store(self, ts: TrainingState, episodes, keep, key) -> TrainingState:
+    """Insert the episodes with `keep` (those without a physics fault) into the replay and
+    update the normalizer from them alone; the others leave no trace."""
+    cfg = self.cfg
+    kept, n_kept = replay.keep_first(episodes, keep)
+    rep = replay.insert(ts.replay, kept, n_kept)
+    rep = rep.replace(data=self.constrain(rep.data))
+    # as baselines: the normalizer sees relabelled transitions of the new episodes
+    fresh = self._sample(key, kept, n_kept, cfg.num_envs * self.T)
+    norm_o = normalizer.update(ts.norm_o, jnp.concatenate([fresh.o, fresh.o2]), cfg.norm_eps)
+    norm_g = normalizer.update(ts.norm_g, fresh.g, cfg.norm_eps)
+    unchanged = lambda new, old: jax.tree.map(lambda a, b: jnp.where(n_kept > 0, a, b), new, old)
+    return ts.replace(replay=rep, norm_o=unchanged(norm_o, ts.norm_o),
+                      norm_g=unchanged(norm_g, ts.norm_g))
+
   def cycle(self, ts: TrainingState):
     """Collect num_envs exploration episodes (and this cycle's share of the test episodes of
-    the deterministic policy), store them, update the normalizer, n_batches gradient steps,
-    with the target networks updated as configured."""
+    the deterministic policy), store those without a physics fault, update the normalizer,
+    n_batches gradient steps, with the target networks updated as configured."""
     cfg = self.cfg
     key, k_roll, k_norm, k_upd = jax.random.split(ts.key, 4)
     episodes, stats, test_stats = rollout(
         self.env, self.actor, ts.actor_params, ts.norm_o, ts.norm_g, k_roll, cfg.num_envs,
         self.test_envs_per_cycle, ts.env_steps.astype(jnp.float32), cfg, self.constrain)
-    rep = replay.insert(ts.replay, episodes)
-    rep = rep.replace(data=self.constrain(rep.data))
-    # as baselines: the normalizer sees relabelled transitions of the new episodes
-    fresh = self._sample(k_norm, episodes, cfg.num_envs, cfg.num_envs * self.T)
-    norm_o = normalizer.update(ts.norm_o, jnp.concatenate([fresh.o, fresh.o2]), cfg.norm_eps)
-    norm_g = normalizer.update(ts.norm_g, fresh.g, cfg.norm_eps)
-    ts = ts.replace(replay=rep, norm_o=norm_o, norm_g=norm_g, key=key,
-                    env_steps=ts.env_steps + cfg.num_envs * self.T)
+    ts = self.store(ts, episodes, ~stats.fault, k_norm)
+    ts = ts.replace(key=key, env_steps=ts.env_steps + cfg.num_envs * self.T)
     # 0 means once per cycle: grad_steps advances n_batches a cycle, so the last step of
     # each cycle is the one where grad_steps % n_batches == 0
     every = cfg.target_update_every or cfg.n_batches
@@ -154,12 +165,20 @@ class DDPGHER:
 
     ts, upd_metrics = jax.lax.scan(step, ts, jax.random.split(k_upd, cfg.n_batches))
     metrics = {k: v.mean() for k, v in upd_metrics.items()}
-    metrics["train_success"] = stats.success.mean()
-    metrics["train_return"] = stats.ret.mean()
+    metrics["train_success"] = stats.clean_mean(stats.success)
+    metrics["train_return"] = stats.clean_mean(stats.ret)
+    metrics["physics_faults"] = stats.fault.sum() + test_stats.fault.sum()
     if self.test_envs_per_cycle:
-      metrics["test_success"] = test_stats.success.mean()
-      metrics["test_return"] = test_stats.ret.mean()
+      metrics["test_success"] = test_stats.clean_mean(test_stats.success)
+      metrics["test_return"] = test_stats.clean_mean(test_stats.ret)
+      if getattr(getattr(self.env, "config", None), "has_object", False):
+        metrics.update(strategy_metrics(test_stats))
     return ts, metrics
+
+  def params_finite(self, ts: TrainingState):
+    """Whether every weight of the networks and their targets is finite."""
+    nets = (ts.actor_params, ts.critic_params, ts.target_actor_params, ts.target_critic_params)
+    return jnp.all(jnp.stack([jnp.isfinite(x).all() for x in jax.tree.leaves(nets)]))
 
   def epoch(self, ts: TrainingState):
     """n_cycles cycles as one scan; metrics are the cycles' means. test_success and
@@ -168,7 +187,10 @@ class DDPGHER:
     self.trace_count += 1
     ts, cycle_metrics = jax.lax.scan(lambda s, _: self.cycle(s), ts, None,
                                      length=self.cfg.n_cycles)
-    return ts, {k: v.mean() for k, v in cycle_metrics.items()}
+    metrics = {k: v.sum() if k in SUMMED_METRICS else v.mean()
+               for k, v in cycle_metrics.items()}
+    metrics["params_finite"] = self.params_finite(ts)
+    return ts, metrics
 
   def test(self, actor_params, norm_o, norm_g, key, env_steps, n: int):
     """n episodes of the deterministic policy alone. Its key is drawn from the state's key
@@ -176,7 +198,8 @@ class DDPGHER:
     _, _, stats = rollout(self.env, self.actor, actor_params, norm_o, norm_g,
                           jax.random.fold_in(key, TEST_STREAM), 0, n,
                           env_steps.astype(jnp.float32), self.cfg, self.constrain)
-    return {"test_success": stats.success.mean(), "test_return": stats.ret.mean()}
+    return {"test_success": stats.clean_mean(stats.success),
+            "test_return": stats.clean_mean(stats.ret)}
 
   def jit_epoch(self, like: TrainingState | None = None):
     """The jitted epoch (one program), with the state's buffers donated. On a mesh, pass a

@@ -15,6 +15,8 @@ position. Definitions:
 - none: no attempt, or an attempt after which nothing of the above happened.
 - The episode's strategy is that of its decisive attempt: the last one starting at or before
   the first successful step, or, for an unsuccessful episode, the last attempt.
+- An episode with a physics fault (`physics_fault` at any step) is never a success; the
+  tables leave it out of every share and rate and count it apart.
 """
 
 from __future__ import annotations
@@ -68,4 +70,5 @@ def episode_summary(flags: dict, box_pos, reward, box_rest_z: float):
       "box_peak_height": pos[:, 2].max() - box_rest_z,
       "crossed_barrier": flags["crossed_barrier"].any(),
       "fell_in_ditch": flags["in_ditch"].any(),
+      "physics_fault": flags.get("physics_fault", jnp.zeros(T, bool)).any(),
   }

@@ -13,7 +13,7 @@ from agents import normalizer
 from evaluation.behaviour import episode_summary
 
 FLAG_NAMES = ("is_success", "grasped", "touching", "box_on_table", "box_airborne",
-              "crossed_barrier", "in_ditch")
+              "crossed_barrier", "in_ditch", "physics_fault")
 
 
 def make_chunk_fn(env, actor, chunk: int, norm_clip: float = 5.0, record: bool = False,

@@ -11,7 +11,7 @@ from evaluation.behaviour import STRATEGIES
 
 COLUMNS = ("episode", "target_x", "target_y", "target_distance", "box_x0", "box_y0", "return",
            "success", "first_success_step", "steps_left", "attempts", "strategy",
-           "box_peak_height", "crossed_barrier", "fell_in_ditch")
+           "box_peak_height", "crossed_barrier", "fell_in_ditch", "physics_fault")
 
 
 def to_table(columns: dict):
@@ -21,7 +21,7 @@ def to_table(columns: dict):
     v = np.asarray(columns[name])
     if name == "strategy":
       data[name] = pa.array([STRATEGIES[int(c)] for c in v], pa.string())
-    elif name in ("success", "crossed_barrier", "fell_in_ditch"):
+    elif name in ("success", "crossed_barrier", "fell_in_ditch", "physics_fault"):
       data[name] = pa.array(v.astype(bool))
     elif name in ("episode", "first_success_step", "steps_left", "attempts"):
       data[name] = pa.array(v.astype(np.int32))
@@ -42,17 +42,25 @@ def read_parquet(path: Path) -> dict:
 
 
 def summary_rows(table: dict) -> list[dict]:
-  """Count, share, success rate and mean return per strategy, and all episodes."""
+  """Count, share, success rate and mean return per strategy, and all episodes, over the
+  episodes without a physics fault; then a row counting those with one."""
   strategy = np.asarray(table["strategy"])
   success = np.asarray(table["success"]).astype(bool)
   ret = np.asarray(table["return"], np.float64)
+  fault = np.asarray(table.get("physics_fault", np.zeros_like(success))).astype(bool)
+  clean = ~fault
+  n_clean = int(clean.sum())
   rows = []
   for name in STRATEGIES + ("all",):
-    m = np.ones_like(success) if name == "all" else strategy == name
+    m = clean if name == "all" else clean & (strategy == name)
     n = int(m.sum())
-    rows.append({"strategy": name, "episodes": n, "share": round(n / max(len(m), 1), 4),
+    rows.append({"strategy": name, "episodes": n, "share": round(n / max(n_clean, 1), 4),
                  "success_rate": round(float(success[m].mean()), 4) if n else 0.0,
                  "mean_return": round(float(ret[m].mean()), 3) if n else 0.0})
+  n_fault = int(fault.sum())
+  rows.append({"strategy": "physics_fault", "episodes": n_fault,
+               "share": round(n_fault / max(len(fault), 1), 4), "success_rate": 0.0,
+               "mean_return": 0.0})
   return rows
 
 

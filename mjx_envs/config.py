@@ -10,6 +10,8 @@ import ast
 import dataclasses
 from typing import Any
 
+from mjx_envs import validation
+
 Vec3 = tuple[float, float, float]
 
 
@@ -105,19 +107,13 @@ class TaskConfig:
   box_mass: float = 2.0
   """Mass of the box (kg)."""
 
+  fault_injection_prob: float = 0.0
+  """Testing: the probability that an episode's physics state is set to NaN at a uniformly
+  drawn step (fault isolation tests and experiments). 0 in every real task."""
+
   def __post_init__(self):
-    for name in ("episode_length", "n_substeps", "solver_iterations", "ls_iterations"):
-      if getattr(self, name) < 1:
-        raise ValueError(f"{name} must be >= 1, got {getattr(self, name)}")
-    for name in ("physics_timestep", "distance_threshold", "max_grip_delta", "solver_tolerance"):
-      if not getattr(self, name) > 0:
-        raise ValueError(f"{name} must be > 0, got {getattr(self, name)}")
-    for name, allowed in (("solver", _SOLVERS), ("integrator", _INTEGRATORS)):
-      if getattr(self, name) not in allowed:
-        raise ValueError(f"{name} must be one of {sorted(allowed)}, got {getattr(self, name)!r}")
-    if any(lo > hi for lo, hi in zip(self.workspace_low, self.workspace_high)):
-      raise ValueError(f"workspace_low {self.workspace_low} exceeds workspace_high "
-                       f"{self.workspace_high}")
+    validation.check_types(self)
+    validation.check_ranges(self, _SOLVERS, _INTEGRATORS)
 
   def replace(self, **overrides: Any) -> "TaskConfig":
     """A copy with fields replaced; unknown names raise ValueError listing the valid ones."""

@@ -22,8 +22,15 @@ class State:
   obs: dict      # observation, achieved_goal, desired_goal
   reward: jax.Array
   done: jax.Array
-  info: dict     # per-step flags: is_success, grasped, touching, box_on_table, ...
+  info: dict     # per-step flags: is_success, grasped, touching, box_on_table, ...,
+                 # physics_fault (sticky within the episode)
   steps: jax.Array  # env steps taken in this episode (int32)
+  fault_step: jax.Array = -1  # step at which fault injection poisons the physics (-1: never)
+
+
+# fold_in tag of the reset key's stream for fault injection (the box and target streams stay
+# as they are, so injection changes nothing else about an episode)
+FAULT_STREAM = 0xFA17
 
 
 class Env:
@@ -76,7 +83,17 @@ class Env:
     goal = sampling.sample_target(k_goal, self.config, self.scene, progress)
     ctrl = jnp.zeros(self.mj_model.nu, jnp.float32)
     data = self.physics.reset(qpos, self._init_grip, ctrl)
-    return self._state(data, goal, jnp.zeros((), jnp.int32))
+    return self._state(data, goal, jnp.zeros((), jnp.int32),
+                       fault_step=self._draw_fault_step(key))
+
+  def _draw_fault_step(self, key):
+    """With probability fault_injection_prob, a uniform step of the episode, else -1."""
+    p = self.config.fault_injection_prob
+    if p <= 0:
+      return jnp.full((), -1, jnp.int32)
+    k_pick, k_step = jax.random.split(jax.random.fold_in(key, FAULT_STREAM))
+    step = jax.random.randint(k_step, (), 0, self.episode_length)
+    return jnp.where(jax.random.uniform(k_pick) < p, step, -1).astype(jnp.int32)
 
   def step(self, state: State, action) -> State:
     """Apply action (4,) in [-1, 1] for dt seconds."""
@@ -85,7 +102,10 @@ class Env:
       raise ValueError(
           f"{self.name}: action must have shape ({self.action_size},) per env (vmap over envs "
           f"for a batch), got {action.shape}")
-    action = jnp.clip(action.astype(jnp.float32), -1.0, 1.0)
+    # a non-finite action never reaches the physics: it is zeroed and faults the episode
+    action = action.astype(jnp.float32)
+    bad_action = ~jnp.isfinite(action).all()
+    action = jnp.clip(jnp.where(jnp.isfinite(action), action, 0.0), -1.0, 1.0)
     r = readout.read(self.physics.sensordata(state.data), self.scene)
     mocap = jnp.clip(r.grip_pos + self.config.max_grip_delta * action[:3], self._ws_low,
                      self._ws_high)
@@ -93,19 +113,30 @@ class Env:
       ctrl = jnp.zeros(self.mj_model.nu, jnp.float32)
     else:  # as Fetch: position target = current finger position + action[3]
       ctrl = jnp.clip(r.finger_qpos + action[3], self._ctrl_low, self._ctrl_high)
-    data = self.physics.step(state.data, ctrl, mocap)
-    return self._state(data, state.obs["desired_goal"], state.steps + 1)
+    data = state.data
+    if self.config.fault_injection_prob > 0:
+      data = self.physics.poison(data, state.steps == state.fault_step)
+    data = self.physics.step(data, ctrl, mocap)
+    return self._state(data, state.obs["desired_goal"], state.steps + 1,
+                       prior_fault=state.info["physics_fault"] | bad_action,
+                       fault_step=state.fault_step)
 
-  def _state(self, data, goal, steps) -> State:
+  def _state(self, data, goal, steps, prior_fault=False, fault_step=-1) -> State:
+    """The State of physics `data`. A physics fault (the backend's, or a non-finite
+    observation or reward, or `prior_fault`) zeroes the observation and achieved goal, gives
+    reward -1 and clears every flag but physics_fault: a blown-up env is never a success."""
     cfg = self.config
     r = readout.read(self.physics.sensordata(data), self.scene)
     achieved = readout.achieved_goal(r, cfg.has_object)
-    obs = {
-        "observation": readout.observation(r, self.dt, cfg.has_object, cfg.drop_box_rotation),
-        "achieved_goal": achieved,
-        "desired_goal": goal,
-    }
+    observation = readout.observation(r, self.dt, cfg.has_object, cfg.drop_box_rotation)
     rew = self.compute_reward(achieved, goal)
-    info = readout.info_flags(r, self.scene, rew == 0.0)
+    fault = (jnp.asarray(prior_fault) | self.physics.fault(data)
+             | ~jnp.isfinite(observation).all() | ~jnp.isfinite(achieved).all())
+    clean = lambda x: jnp.where(fault, jnp.zeros_like(x), x)
+    obs = {"observation": clean(observation), "achieved_goal": clean(achieved),
+           "desired_goal": goal}
+    rew = jnp.where(fault, -1.0, rew)
+    info = {k: v & ~fault for k, v in readout.info_flags(r, self.scene, rew == 0.0).items()}
+    info["physics_fault"] = fault
     return State(data=data, obs=obs, reward=rew, done=steps >= self.episode_length, info=info,
-                 steps=steps)
+                 steps=steps, fault_step=jnp.asarray(fault_step, jnp.int32))

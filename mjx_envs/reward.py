@@ -9,6 +9,7 @@ def goal_distance(achieved_goal, desired_goal):
 
 
 def sparse_reward(achieved_goal, desired_goal, threshold: float = 0.05):
-  """-1 where the goal is farther than `threshold`, else 0 (float32), vectorised."""
-  far = goal_distance(achieved_goal, desired_goal) > threshold
-  return -far.astype(jnp.float32)
+  """0 where the goal is within `threshold`, else -1 (float32), vectorised. A non-finite
+  distance is never within it (NaN compares False), so a blown-up simulation earns -1."""
+  near = goal_distance(achieved_goal, desired_goal) <= threshold
+  return near.astype(jnp.float32) - 1.0

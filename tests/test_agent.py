@@ -188,17 +188,17 @@ def test_train_writes_a_run_and_resume_equals_an_uninterrupted_run(tmp_path):
 
 def test_train_bad_arguments_give_one_line(tmp_path, capsys):
   import train
+  assert train.main(_tiny_args(tmp_path / "taken", total_steps=100)) == 0
+  capsys.readouterr()  # its progress lines
   assert train.main(_tiny_args(tmp_path / "a", env="wal")) == 2
   assert train.main(_tiny_args(tmp_path / "b", batch_size=5000, buffer_size=1000)) == 2
   assert train.main(_tiny_args(tmp_path / "nothing", resume=True)) == 2
-  (tmp_path / "taken").mkdir()
-  (tmp_path / "taken" / "config.json").write_text("{}")
-  assert train.main(_tiny_args(tmp_path / "taken")) == 2
+  assert train.main(_tiny_args(tmp_path / "taken")) == 2  # it holds a checkpoint
   assert train.main(_tiny_args(tmp_path / "c", env_set=("box_softness=1",))) == 2
   assert train.main(_tiny_args(tmp_path / "d", num_test_envs=0)) == 2
   err = capsys.readouterr().err.strip().splitlines()
   assert len(err) == 6 and all(line.startswith("train.py: error:") for line in err)
-  assert "unknown env 'wal'" in err[0] and "larger than buffer_size" in err[1]
+  assert "unknown env 'wal'" in err[0] and "larger than --buffer-size" in err[1]
   assert "not a run directory" in err[2] and "already holds a run" in err[3]
   assert "--env-set" in err[4] and "unknown config key" in err[4]
   assert "--num-test-envs must be at least 1" in err[5]

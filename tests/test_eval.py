@@ -73,7 +73,8 @@ def _tiny_table(n=40, seed=0):
       "success": rng.random(n) < 0.6, "first_success_step": rng.integers(-1, 60, n),
       "steps_left": rng.integers(0, 50, n), "attempts": rng.integers(0, 4, n),
       "strategy": rng.integers(0, 4, n), "box_peak_height": rng.uniform(0, 0.2, n),
-      "crossed_barrier": rng.random(n) < 0.5, "fell_in_ditch": np.zeros(n, bool)}
+      "crossed_barrier": rng.random(n) < 0.5, "fell_in_ditch": np.zeros(n, bool),
+      "physics_fault": np.zeros(n, bool)}
   cols["target_distance"] = np.hypot(cols["target_x"], cols["target_y"])
   return cols
 
@@ -84,10 +85,10 @@ def test_table_roundtrip_and_summary(tmp_path):
   t = tables.read_parquet(tmp_path / "e.parquet")
   assert tuple(t) == tables.COLUMNS
   assert set(t["strategy"]) <= set(behaviour.STRATEGIES)
-  rows = tables.write_summary(t, tmp_path / "s.csv")
-  assert rows[-1]["episodes"] == 40
-  assert sum(r["episodes"] for r in rows[:-1]) == 40
-  assert rows[-1]["success_rate"] == pytest.approx(np.mean(cols["success"]), abs=1e-4)
+  rows = {r["strategy"]: r for r in tables.write_summary(t, tmp_path / "s.csv")}
+  assert rows["all"]["episodes"] == 40 and rows["physics_fault"]["episodes"] == 0
+  assert sum(rows[s]["episodes"] for s in behaviour.STRATEGIES) == 40
+  assert rows["all"]["success_rate"] == pytest.approx(np.mean(cols["success"]), abs=1e-4)
 
 
 def test_every_figure_is_drawn_from_a_tiny_table(tmp_path):

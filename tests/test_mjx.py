@@ -85,3 +85,21 @@ def test_sensors_on_the_last_substep_only_read_the_same(mjx_fns):
                              last.physics.sensordata(s_last.data), atol=1e-5)
   for k in ("grasped", "touching", "box_on_table"):
     np.testing.assert_array_equal(s_every.info[k], s_last.info[k])
+
+
+def test_a_nan_env_is_flagged_and_spares_the_others(mjx_fns):
+  """One env of the batch blown up (its qpos NaN): flagged, never a success, its observation
+  zeroed; the other env steps exactly as in a batch without the fault."""
+  env, reset, step = mjx_fns
+  state = reset(jax.random.split(jax.random.PRNGKey(5), N_ENVS))
+  actions = jnp.zeros((N_ENVS, 4))
+  clean = step(state, actions)
+  poisoned = state.replace(data=env.physics.poison(state.data, jnp.array([False, True])[:, None]))
+  out = step(poisoned, actions)
+  np.testing.assert_array_equal(np.asarray(out.info["physics_fault"]), [False, True])
+  assert float(out.reward[1]) == -1.0 and not bool(out.info["is_success"][1])
+  assert np.isfinite(np.asarray(out.obs["observation"])).all()
+  for k in ("observation", "achieved_goal"):
+    np.testing.assert_allclose(np.asarray(out.obs[k][0]), np.asarray(clean.obs[k][0]), atol=1e-6)
+  # sticky: the next step still reports it
+  assert bool(step(out, actions).info["physics_fault"][1])

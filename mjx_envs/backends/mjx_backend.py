@@ -61,6 +61,16 @@ class MjxPhysics:
   def sensordata(d: mjx.Data):
     return d.sensordata
 
+  @staticmethod
+  def poison(d: mjx.Data, where) -> mjx.Data:
+    """d with its qpos set to NaN where `where` (fault injection)."""
+    return d.replace(qpos=jnp.where(where, jnp.nan, d.qpos))
+
+  @staticmethod
+  def fault(d: mjx.Data):
+    """A non-finite state: NaN propagates through every later substep of this env."""
+    return ~(jnp.isfinite(d.qpos).all() & jnp.isfinite(d.qvel).all())
+
   def build_kernels(self) -> None:
     """Warp builds its CUDA kernels (or loads them from its cache) at their first launch, not
     when XLA compiles the program around them: one env's reset and step here launch them all,

@@ -3,6 +3,10 @@
 The physics state travels through JAX as the float64 bits of qpos, qvel and qacc_warmstart
 (as uint32 pairs), so nothing is rounded between steps and a step is a pure function: rows in,
 rows out. One `jax.pure_callback` steps the whole vmapped batch at once.
+
+A row whose state comes in non-finite, or that MuJoCo resets for instability during the step
+(its warning "the simulation is unstable"), is a physics fault: it is reported in `fault` and
+stepped from the model's reference pose instead, so no NaN reaches the C engine.
 """
 
 from __future__ import annotations
@@ -24,6 +28,7 @@ class NativeData:
   qvel_bits: jax.Array       # uint32 (2 nv,)
   warmstart_bits: jax.Array  # uint32 (2 nv,): solver warm start, for exact continuation
   sensordata: jax.Array      # float32 (nsensordata,)
+  fault: jax.Array           # bool (): the state came in non-finite or MuJoCo reset it
 
 
 def _to_bits(x: np.ndarray) -> np.ndarray:
@@ -32,6 +37,14 @@ def _to_bits(x: np.ndarray) -> np.ndarray:
 
 def _from_bits(b: np.ndarray) -> np.ndarray:
   return np.ascontiguousarray(b, np.uint32).view(np.float64)
+
+
+# The NaN of float64 as its two uint32 words (little endian), for poison().
+_NAN_BITS = np.array([np.nan], np.float64).view(np.uint32)
+
+# Time written into every row before a step: MuJoCo's reset for instability sets it to 0,
+# which is how a reset row is told from the others after the step.
+_CLOCK = 1.0e3
 
 
 class NativePhysics:
@@ -51,6 +64,7 @@ class NativePhysics:
         jax.ShapeDtypeStruct((2 * m.nv,), jnp.uint32),
         jax.ShapeDtypeStruct((2 * m.nv,), jnp.uint32),
         jax.ShapeDtypeStruct((m.nsensordata,), jnp.float32),
+        jax.ShapeDtypeStruct((), jnp.bool_),
     )
 
   # Host side ---------------------------------------------------------------------------------
@@ -60,17 +74,19 @@ class NativePhysics:
       b = mujoco.batch.Batch(self.mj_model, nsim=nsim, nthread=self.nthread)
       b.reset(stage=mujoco.mjtStage.mjSTAGE_NONE.value)
       fields = {k: b.bind(k) for k in (
-          "qpos", "qvel", "qacc_warmstart", "ctrl", "mocap_pos", "mocap_quat", "sensordata")}
+          "qpos", "qvel", "qacc_warmstart", "ctrl", "mocap_pos", "mocap_quat", "sensordata",
+          "time")}
       fields["mocap_quat"][:] = self._mocap_quat
       self._batches[nsim] = (b, fields)
     return self._batches[nsim]
 
-  def _outputs(self, f, lead):
+  def _outputs(self, f, lead, fault):
     # copies: the bound arrays are live and the next call overwrites them
     return (_to_bits(f["qpos"]).reshape(lead + (-1,)).copy(),
             _to_bits(f["qvel"]).reshape(lead + (-1,)).copy(),
             _to_bits(f["qacc_warmstart"]).reshape(lead + (-1,)).copy(),
-            np.array(f["sensordata"], np.float32).reshape(lead + (-1,)))
+            np.array(f["sensordata"], np.float32).reshape(lead + (-1,)),
+            fault.reshape(lead))
 
   def _reset_host(self, qpos, mocap_pos, ctrl):
     lead = qpos.shape[:-1]
@@ -84,7 +100,7 @@ class NativePhysics:
       f["mocap_pos"][:] = np.asarray(mocap_pos, np.float64).reshape(n, 1, 3)
       f["mocap_quat"][:] = self._mocap_quat
       b.forward()
-      return self._outputs(f, lead)
+      return self._outputs(f, lead, ~np.isfinite(f["qpos"]).all(1))
 
   def _step_host(self, qpos_bits, qvel_bits, warm_bits, ctrl, mocap_pos):
     lead = qpos_bits.shape[:-1]
@@ -97,8 +113,19 @@ class NativePhysics:
       f["ctrl"][:] = np.asarray(ctrl, np.float64).reshape(n, -1)
       f["mocap_pos"][:] = np.asarray(mocap_pos, np.float64).reshape(n, 1, 3)
       f["mocap_quat"][:] = self._mocap_quat
+      bad_in = ~(np.isfinite(f["qpos"]).all(1) & np.isfinite(f["qvel"]).all(1)
+                 & np.isfinite(f["qacc_warmstart"]).all(1) & np.isfinite(f["ctrl"]).all(1)
+                 & np.isfinite(f["mocap_pos"]).reshape(n, -1).all(1))
+      if bad_in.any():  # step those rows from the reference pose: MuJoCo gets no NaN
+        f["qpos"][bad_in] = self.mj_model.qpos0
+        f["qvel"][bad_in] = 0.0
+        f["qacc_warmstart"][bad_in] = 0.0
+        f["ctrl"][bad_in] = 0.0
+        f["mocap_pos"][bad_in] = 0.0
+      f["time"][:] = _CLOCK
       b.step(nstep=self.n_substeps)
-      return self._outputs(f, lead)
+      reset = f["time"] < _CLOCK  # MuJoCo's reset for instability zeroes the time
+      return self._outputs(f, lead, bad_in | reset)
 
   # JAX side ----------------------------------------------------------------------------------
 
@@ -111,6 +138,16 @@ class NativePhysics:
     out = jax.pure_callback(self._step_host, self._out_shapes, d.qpos_bits, d.qvel_bits,
                             d.warmstart_bits, ctrl, mocap_pos, vmap_method="broadcast_all")
     return NativeData(*out)
+
+  @staticmethod
+  def poison(d: NativeData, where) -> NativeData:
+    """d with its qpos set to NaN where `where` (fault injection)."""
+    nan = jnp.tile(jnp.asarray(_NAN_BITS), d.qpos_bits.shape[-1] // 2)
+    return d.replace(qpos_bits=jnp.where(where, nan, d.qpos_bits))
+
+  @staticmethod
+  def fault(d: NativeData):
+    return d.fault
 
   def build_kernels(self) -> None:
     """Nothing is built at first use (the backend protocol's hook for warp)."""

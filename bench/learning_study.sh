@@ -1,0 +1,41 @@
+#!/usr/bin/env bash
+# A learning study on one GPU: train.py settings trained side by side (sharing the GPU), then
+# each final policy evaluated; logs, metrics and eval tables in one archive, $OUT/study.tgz.
+#   bash bench/learning_study.sh SETTINGS_FILE
+# SETTINGS_FILE: one run per line, "NAME train.py-arguments..." ('#' starts a comment).
+# Env: RUNS (run directories, default /tmp/runs), EVAL_EPISODES (sweep on EVAL_BACKEND, default
+# warp; 0: none), NATIVE_EPISODES (a second sweep on native MuJoCo; 0: none), SERIAL=1 trains
+# the settings one after the other (for wall-clock figures) instead of side by side.
+set -uo pipefail
+out="${OUT:-bench_out}"
+runs="${RUNS:-/tmp/runs}"
+study="$out/study"
+mkdir -p "$study" "$runs"
+export PYTHONUNBUFFERED=1 XLA_PYTHON_CLIENT_PREALLOCATE=false
+nvidia-smi --query-gpu=name,memory.total --format=csv,noheader > "$study/gpu.txt"
+train() {  # NAME ARGS...: one run, its log ending with the whole command's seconds
+  local name=$1; shift
+  local t0; t0=$(date +%s)
+  python3 train.py --out "$runs/$name" "$@" > "$study/$name.log" 2>&1
+  echo "whole command $(( $(date +%s) - t0 )) s" >> "$study/$name.log"
+}
+names=()
+while read -r name args; do
+  [[ -z "$name" || "$name" == \#* ]] && continue
+  names+=("$name")
+  echo "$name $args" >> "$study/settings.txt"
+  if [[ "${SERIAL:-0}" == 1 ]]; then train "$name" $args; else train "$name" $args & fi
+done < "$1"
+wait
+for name in "${names[@]}"; do
+  cp "$runs/$name/metrics.csv" "$study/${name}_metrics.csv" 2>/dev/null
+  cp "$runs/$name/config.json" "$study/${name}_config.json" 2>/dev/null
+  for sweep in "${EVAL_BACKEND:-warp}:${EVAL_EPISODES:-0}" "native:${NATIVE_EPISODES:-0}"; do
+    backend=${sweep%%:*}; episodes=${sweep##*:}
+    [[ "$episodes" == 0 ]] && continue
+    python3 eval.py "$runs/$name" --episodes "$episodes" --record-steps 0 --backend "$backend" \
+      --out "$runs/$name/eval_$backend" > "$study/${name}_eval_$backend.log" 2>&1
+    cp "$runs/$name/eval_$backend/summary.csv" "$study/${name}_summary_$backend.csv" 2>/dev/null
+  done
+done
+tar czf "$out/study.tgz" -C "$out" study

@@ -1,0 +1,267 @@
+"""A blown-up simulation, a damaged checkpoint or a bad flag never passes as a result: fault
+isolation on the native backend (the mjx one is in tests/test_mjx.py), divergence, checkpoint
+checksums, scene validation and the one-line errors of the CLIs (tiny native runs)."""
+
+import json
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from agents import checkpoint, her, replay
+from agents.config import AgentConfig
+from agents.rollout import rollout
+from agents.training import DDPGHER
+from evaluation.scripted import native_env
+from mjx_envs import reward
+
+
+def _tiny(out, **kw):
+  import train
+  base = dict(env="reach", backend="native", num_envs=2, total_steps=200, n_cycles=1,
+              n_batches=2, batch_size=32, buffer_size=1000, num_test_envs=2, out=str(out),
+              checkpoint_every=1, seed=3)
+  base.update(kw)
+  return train.TrainArgs(**base)
+
+
+def _errors(capsys, prefix):
+  lines = capsys.readouterr().err.strip().splitlines()
+  errors = [line for line in lines if line.startswith(prefix)]
+  return errors
+
+
+# Physics faults ---------------------------------------------------------------------------------
+
+def test_a_non_finite_goal_is_never_reached():
+  g = jnp.zeros((3, 3))
+  ag = jnp.array([[0.0, 0.0, 0.0], [jnp.nan, 0.0, 0.0], [jnp.inf, 0.0, 0.0]])
+  np.testing.assert_array_equal(reward.sparse_reward(ag, g), [0.0, -1.0, -1.0])
+  env = native_env("reach")
+  np.testing.assert_array_equal(env.compute_reward(ag, g), [0.0, -1.0, -1.0])
+  # HER relabelling to a NaN achieved goal gives -1, not "reached"
+  eps = replay.Episodes(obs=jnp.zeros((1, 3, 2)), ag=jnp.full((1, 3, 3), jnp.nan),
+                            g=jnp.zeros((1, 3)), u=jnp.zeros((1, 2, 4)))
+  batch = her.sample(jax.random.PRNGKey(0), eps, 1, 64, env.compute_reward, "future", 4)
+  assert bool(batch.relabelled.any()) and (np.asarray(batch.r) == -1).all()
+
+
+@pytest.fixture(scope="module")
+def injected_rollouts():
+  """The same rollout (same key) of 6 envs, without and with fault injection at p = 0.5."""
+  cfg = AgentConfig(num_envs=6, num_test_envs=2, n_cycles=1, n_batches=2, batch_size=32,
+                    buffer_size=2000)
+  out = {}
+  for p in (0.0, 0.5):
+    env = native_env("push", fault_injection_prob=p)
+    agent = DDPGHER(env, cfg)
+    ts = agent.init(jax.random.PRNGKey(1))
+    run = jax.jit(lambda ts, key: rollout(env, agent.actor, ts.actor_params, ts.norm_o, ts.norm_g,
+                                          key, cfg.num_envs, 2, 0.0, cfg))
+    out[p] = (agent, ts, run(ts, jax.random.PRNGKey(7)))
+  return out
+
+
+def test_an_injected_fault_is_flagged_never_a_success_and_spares_the_other_envs(
+    injected_rollouts):
+  _, _, (clean_eps, clean_stats, _) = injected_rollouts[0.0]
+  _, _, (eps, stats, test_stats) = injected_rollouts[0.5]
+  fault = np.asarray(stats.fault)
+  assert not np.asarray(clean_stats.fault).any()
+  assert 0 < fault.sum() < len(fault)  # this key faults some envs, not all
+  assert not np.asarray(stats.success)[fault].any()
+  for name in ("obs", "ag", "u"):
+    got, want = np.asarray(getattr(eps, name)), np.asarray(getattr(clean_eps, name))
+    assert np.isfinite(got).all()  # a faulty env's observations are zeroed, not NaN
+    np.testing.assert_array_equal(got[~fault], want[~fault])
+
+
+def test_faulty_episodes_never_reach_the_replay_or_the_normalizer(injected_rollouts):
+  agent, ts, (clean_eps, _, _) = injected_rollouts[0.0]
+  _, _, (eps, stats, _) = injected_rollouts[0.5]
+  keep = ~stats.fault
+  key = jax.random.PRNGKey(3)
+  with_faults = jax.jit(agent.store)(ts, eps, keep, key)
+  # the same store of the clean run's episodes, masked alike: what a run without them holds
+  without = jax.jit(agent.store)(ts, clean_eps, keep, key)
+  n_kept = int(keep.sum())
+  assert int(with_faults.replay.size) == n_kept == int(with_faults.replay.insert_at)
+  for a, b in zip(jax.tree.leaves((with_faults.replay, with_faults.norm_o, with_faults.norm_g)),
+                  jax.tree.leaves((without.replay, without.norm_o, without.norm_g))):
+    np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
+  assert np.isfinite(np.asarray(with_faults.norm_o.mean)).all()
+  # the kept episodes are the clean ones, in order
+  np.testing.assert_array_equal(np.asarray(with_faults.replay.data.g[:n_kept]),
+                                np.asarray(clean_eps.g)[np.asarray(keep)])
+  ts2, m = jax.jit(agent.update)(with_faults, jax.random.PRNGKey(4))
+  assert all(np.isfinite(float(v)) for v in m.values())
+
+
+def test_a_nan_action_never_reaches_the_physics():
+  env = native_env("push")
+  state = jax.jit(env.reset)(jax.random.PRNGKey(0))
+  step = jax.jit(env.step)
+  nxt = step(state, jnp.array([jnp.nan, 0.0, 0.0, 0.0]))
+  assert bool(nxt.info["physics_fault"]) and float(nxt.reward) == -1.0
+  assert not bool(nxt.info["is_success"])
+  qpos = np.asarray(nxt.data.qpos_bits).view(np.float64)
+  assert np.isfinite(qpos).all()
+  # the fault stays with the episode
+  assert bool(step(nxt, jnp.zeros(4)).info["physics_fault"])
+  assert not bool(step(state, jnp.zeros(4)).info["physics_fault"])
+
+
+def test_injected_faults_are_counted_in_the_metrics(tmp_path):
+  import csv
+  import train
+  run = tmp_path / "faulty"
+  assert train.main(_tiny(run, num_envs=4, num_test_envs=4, total_steps=400,
+                          env_set=("fault_injection_prob=0.5",))) == 0
+  rows = list(csv.DictReader((run / "metrics.csv").open()))
+  assert sum(float(r["physics_faults"]) for r in rows) > 0
+  assert all(np.isfinite(float(r["critic_loss"])) for r in rows)
+
+
+# Training faults ------------------------------------------------------------------------------
+
+def test_divergence_stops_the_run_and_saves_no_nan_checkpoint(tmp_path, capsys):
+  import train
+  run = tmp_path / "diverged"
+  code = train.main(_tiny(run, critic_lr=1e12, actor_lr=1e12, n_batches=20, total_steps=500))
+  errors = _errors(capsys, "train.py: error:")
+  assert code == 3 and len(errors) == 1 and "diverged" in errors[0]
+  last = checkpoint.latest_epoch(run)
+  if last is not None:  # what was saved before the divergence is finite
+    agent = DDPGHER(native_env("reach"), AgentConfig(num_envs=2, num_test_envs=2, n_cycles=1,
+                                                       n_batches=20, batch_size=32,
+                                                       buffer_size=1000))
+    _, ts = checkpoint.restore(run, agent.init(jax.random.PRNGKey(0)))
+    assert bool(agent.params_finite(ts))
+
+
+# Checkpoints ----------------------------------------------------------------------------------
+
+@pytest.fixture(scope="module")
+def two_epoch_run(tmp_path_factory):
+  import train
+  run = tmp_path_factory.mktemp("ck") / "run"
+  # checkpoints of epochs 1 and 2; a batch larger than one cycle's 100 transitions
+  assert train.main(_tiny(run, total_steps=200, batch_size=128)) == 0
+  return run
+
+
+def _copy(run, tmp_path, name):
+  import shutil
+  dst = tmp_path / name
+  shutil.copytree(run, dst)
+  return dst
+
+
+def _largest_file(step_dir):
+  files = [p for p in step_dir.rglob("*") if p.is_file() and p.name != checkpoint.SUMS_FILE]
+  return max(files, key=lambda p: p.stat().st_size)
+
+
+def test_a_damaged_checkpoint_is_named_and_the_previous_one_is_used(two_epoch_run, tmp_path,
+                                                                      capsys):
+  import eval as evaluate
+  run = _copy(two_epoch_run, tmp_path, "damaged")
+  target = _largest_file(run / "checkpoints" / "2")
+  data = bytearray(target.read_bytes())
+  data[: min(4096, len(data))] = bytes(min(4096, len(data)))  # overwritten, size unchanged
+  target.write_bytes(bytes(data))
+  _, _, _, epoch = evaluate.load_run(run, "native")
+  err = capsys.readouterr().err
+  assert epoch == 1 and str(target) in err and "falling back to epoch 1" in err
+  # truncated too: no checkpoint left, one line
+  other = _largest_file(run / "checkpoints" / "1")
+  other.write_bytes(other.read_bytes()[:10])
+  assert evaluate.main([str(run), "--episodes", "2", "--backend", "native"]) == 2
+  errors = _errors(capsys, "eval.py: error:")
+  assert len(errors) == 1 and "no good checkpoint" in errors[0]
+
+
+def test_resume_falls_back_to_the_previous_good_checkpoint(two_epoch_run, tmp_path, capsys):
+  import train
+  run = _copy(two_epoch_run, tmp_path, "resumed")
+  target = _largest_file(run / "checkpoints" / "2")
+  target.write_bytes(target.read_bytes()[:-7])
+  assert train.main(_tiny(run, total_steps=300, batch_size=128, resume=True)) == 0
+  assert "falling back to epoch 1" in capsys.readouterr().err
+  import csv
+  rows = list(csv.DictReader((run / "metrics.csv").open()))
+  assert [int(r["epoch"]) for r in rows] == [1, 2, 3]
+  assert json.loads((run / "config.json").read_text())["total_steps"] == 300
+
+
+# Bad input: one line each ---------------------------------------------------------------------
+
+@pytest.mark.parametrize("setting, says", [
+    ("box_mass=-1", "box_mass must be > 0"),
+    ("box_solref=(0.0001,0.01)", "damping ratio"),
+    ("physics_timestep=1.0", "physics_timestep must be <="),
+    ("box_solref=0.02", "box_solref must be tuple"),
+    ("n_substeps=2.5", "n_substeps must be int"),
+    ("box_mass=heavy", "box_mass must be float"),
+    ("box_solimp=(0.9,0.95,0.001)", "box_solimp must be tuple"),
+])
+def test_absurd_scene_settings_are_refused_in_one_line(tmp_path, capsys, setting, says):
+  import train
+  out = tmp_path / "bad"
+  assert train.main(_tiny(out, env_set=(setting,))) == 2
+  errors = _errors(capsys, "train.py: error:")
+  assert len(errors) == 1 and says in errors[0]
+  assert not out.exists()  # nothing left behind
+
+
+def test_bad_counts_name_their_flag(tmp_path, capsys):
+  import train
+  assert train.main(_tiny(tmp_path / "a", total_steps=0)) == 2
+  assert train.main(_tiny(tmp_path / "b", total_steps=-5)) == 2
+  assert train.main(_tiny(tmp_path / "c", num_envs=0)) == 2
+  assert train.main(_tiny(tmp_path / "d", polyak=1.5)) == 2
+  errors = _errors(capsys, "train.py: error:")
+  assert len(errors) == 4
+  assert "--total-steps" in errors[0] and "--total-steps" in errors[1]
+  assert "--num-envs must be at least 1" in errors[2] and "--polyak" in errors[3]
+
+
+def test_run_directories_never_get_stuck(two_epoch_run, tmp_path, capsys):
+  import shutil
+  import train
+  # a start cut off after config.json: a new run takes the directory over...
+  cut = _copy(two_epoch_run, tmp_path, "cut")
+  shutil.rmtree(cut / "checkpoints")
+  assert train.main(_tiny(cut, total_steps=100, batch_size=128)) == 0
+  assert checkpoint.latest_epoch(cut) == 1
+  # ...and --resume starts it from epoch 0
+  shutil.rmtree(cut / "checkpoints")
+  assert train.main(_tiny(cut, total_steps=100, batch_size=128, resume=True)) == 0
+  assert "no checkpoint yet" in capsys.readouterr().err
+  # a resume refuses settings the checkpoint was made with, naming them
+  assert train.main(_tiny(cut, resume=True, num_envs=4, batch_size=64)) == 2
+  errors = _errors(capsys, "train.py: error:")
+  assert len(errors) == 1 and "--num-envs" in errors[0] and "--batch-size" in errors[0]
+  # --init-from a run of another env: one line, and no --out left behind
+  warm = tmp_path / "warm"
+  assert train.main(_tiny(warm, env="push", init_from=str(two_epoch_run))) == 2
+  errors = _errors(capsys, "train.py: error:")
+  assert len(errors) == 1 and "--init-from" in errors[0] and "reach run" in errors[0]
+  assert not warm.exists()
+
+
+def test_eval_slim_and_compare_refuse_bad_input_in_one_line(two_epoch_run, tmp_path, capsys):
+  import eval as evaluate
+  # num_envs x T = 100 transitions < batch 128: the slim replay still holds one batch
+  small = tmp_path / "small"
+  assert evaluate.main(["slim", str(two_epoch_run), "--out", str(small)]) == 0
+  assert json.loads((small / "config.json").read_text())["buffer_size"] == 128
+  busy = tmp_path / "busy"
+  busy.mkdir()
+  (busy / "old").write_text("x")
+  assert evaluate.main(["slim", str(two_epoch_run), "--out", str(busy)]) == 2
+  assert evaluate.main(["compare", str(two_epoch_run), "--column", "nope", "--out",
+                        str(tmp_path / "cmp")]) == 2
+  errors = _errors(capsys, "eval.py: error:")
+  assert len(errors) == 2 and "not empty" in errors[0] and "'nope'" in errors[1]
