@@ -167,8 +167,9 @@ def evaluate(args: EvalArgs) -> int:
                                    env_set=args.env_set)
   out = Path(args.out) if args.out else run_dir / "eval"
   (out / "figures").mkdir(parents=True, exist_ok=True)
-  write_settings(out / "eval_settings.json", run_dir, env, epoch, args)
+  write_settings(out / "eval_settings.json", run_dir, env, epoch, args, int(ts.env_steps))
   record = min(args.record_steps, args.episodes)
+  # targets from the region the run ended with (it moves or grows in the ancillary runs)
   print(f"eval {env.name} (epoch {epoch}) on {env.backend}: {args.episodes:,} episodes in "
         f"chunks of {min(chunk, args.episodes)} -> {out}", file=sys.stderr)
   timing = {}
@@ -180,7 +181,8 @@ def evaluate(args: EvalArgs) -> int:
 
   cols, records = sweep.sweep(env, agent.actor, ts.actor_params, ts.norm_o, ts.norm_g,
                               args.episodes, chunk, jax.random.PRNGKey(args.seed), record,
-                              agent.cfg.norm_clip, progress, mesh, timing)
+                              agent.cfg.norm_clip, progress, mesh, timing,
+                              env_progress=float(ts.env_steps))
   print(f"\ncompiled in {timing['compile_s']:.1f} s; {args.episodes:,} episodes in "
         f"{timing['sweep_s']:.1f} s after compile "
         f"({args.episodes / timing['sweep_s']:,.0f} episodes/s)", file=sys.stderr)
@@ -208,10 +210,12 @@ def evaluate(args: EvalArgs) -> int:
   return 0
 
 
-def write_settings(path: Path, run_dir: Path, env, epoch: int, args: EvalArgs) -> None:
-  """What the sweep ran: the run, its checkpoint, the backend and every scene setting (the
-  run's, with --env-set over them)."""
+def write_settings(path: Path, run_dir: Path, env, epoch: int, args: EvalArgs,
+                   env_steps: int) -> None:
+  """What the sweep ran: the run, its checkpoint, the backend, the env step whose target
+  region it sampled, and every scene setting (the run's, with --env-set over them)."""
   settings = {"run_dir": str(run_dir), "epoch": epoch, "backend": env.backend,
+              "target_region_at_env_step": env_steps,
               "episodes": args.episodes, "seed": args.seed, "env": env.name,
               "env_set": list(args.env_set), "task_config": dataclasses.asdict(env.config)}
   path.write_text(json.dumps(settings, indent=1))

@@ -212,9 +212,14 @@ def load_init_source(src_dir: Path, agent, env):
     _, src = checkpoint.restore(src_dir, src_agent.init(jax.random.PRNGKey(0)))
   except checkpoint.CheckpointError as e:
     raise UsageError(f"--init-from: {e}") from None
-  if src_agent.cfg.hidden != agent.cfg.hidden:
-    raise UsageError(f"--init-from: {src_dir} has hidden layers {src_agent.cfg.hidden}, this "
-                     f"run {agent.cfg.hidden}")
+  ours = jax.eval_shape(agent._init, jax.random.PRNGKey(0))  # shapes only, nothing allocated
+  shapes = lambda ts: jax.tree.map(lambda x: x.shape, (ts.actor_params, ts.critic_params))
+  if jax.tree.structure(shapes(src)) != jax.tree.structure(shapes(ours)) or \
+      jax.tree.leaves(shapes(src)) != jax.tree.leaves(shapes(ours)):
+    raise UsageError(
+        f"--init-from: the networks of {src_dir} (hidden {src_agent.cfg.hidden}, critic layer "
+        f"norm {src_agent.cfg.critic_layer_norm}) do not fit this run's (hidden "
+        f"{agent.cfg.hidden}, critic layer norm {agent.cfg.critic_layer_norm})")
   return src
 
 

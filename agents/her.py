@@ -51,7 +51,8 @@ def sample(key, episodes: Episodes, n_valid, batch_size: int, reward_fn: Callabl
     goal_t = jnp.full((batch_size,), T)
   else:
     offset = jnp.floor(jax.random.uniform(k_future, (batch_size,)) * (T - t)).astype(jnp.int32)
-    goal_t = t + 1 + offset
+    # a draw within float32 rounding of 1 would give T - t: keep the index in [t + 1, T]
+    goal_t = t + 1 + jnp.minimum(offset, T - t - 1)
   g = jnp.where(relabel[:, None], episodes.ag[ep, goal_t], episodes.g[ep])
   ag2 = episodes.ag[ep, t + 1]
   return Transitions(

@@ -17,14 +17,15 @@ FLAG_NAMES = ("is_success", "grasped", "touching", "box_on_table", "box_airborne
 
 
 def make_chunk_fn(env, actor, chunk: int, norm_clip: float = 5.0, record: bool = False,
-                  constrain=lambda x: x):
+                  constrain=lambda x: x, progress: float = 0.0):
   """fn(actor_params, norm_o, norm_g, key) -> (per-episode columns, per-step records or None)
   for `chunk` episodes; `constrain` places the batch arrays (sharding over devices)."""
   origin = jnp.asarray(env.scene.init_grip_pos, jnp.float32)
   rest_z = float(env.scene.box_rest_z)
 
   def run(actor_params, norm_o, norm_g, key):
-    state = constrain(jax.vmap(env.reset)(constrain(jax.random.split(key, chunk))))
+    keys = constrain(jax.random.split(key, chunk))
+    state = constrain(jax.vmap(env.reset, in_axes=(0, None))(keys, progress))
 
     def body(state, _):
       o = normalizer.normalize(norm_o, state.obs["observation"], norm_clip)
@@ -56,11 +57,13 @@ def make_chunk_fn(env, actor, chunk: int, norm_clip: float = 5.0, record: bool =
 
 
 def sweep(env, actor, params, norm_o, norm_g, episodes: int, chunk: int, key, record_steps: int,
-          norm_clip: float = 5.0, progress=None, mesh=None, timing: dict | None = None):
+          norm_clip: float = 5.0, progress=None, mesh=None, timing: dict | None = None,
+          env_progress: float = 0.0):
   """Columns of `episodes` episodes (numpy), and per-step records of the first record_steps.
   With a mesh, each chunk's episodes are sharded over its devices. `timing`, if given, gets
   compile_s, start (perf_counter when the sweep begins, after compile) and sweep_s (the
-  episodes after compile, host transfers included)."""
+  episodes after compile, host transfers included). env_progress: the global env step whose
+  target region the episodes sample (the moving and expanding target experiments)."""
   timing = {} if timing is None else timing
   from agents import sharding
   shards = sharding.n_shards(mesh)
@@ -70,7 +73,8 @@ def sweep(env, actor, params, norm_o, norm_g, episodes: int, chunk: int, key, re
   if mesh is not None:  # the weights on every device of the mesh
     replicated = jax.sharding.NamedSharding(mesh, jax.sharding.PartitionSpec())
     params, norm_o, norm_g = jax.device_put((params, norm_o, norm_g), replicated)
-  fns = [jax.jit(make_chunk_fn(env, actor, chunk, norm_clip, record=rec, constrain=constrain))
+  fns = [jax.jit(make_chunk_fn(env, actor, chunk, norm_clip, record=rec, constrain=constrain,
+                               progress=env_progress))
          for rec in ([False, True] if record_steps > 0 else [False])]
   # compiled ahead, side by side (XLA compiles release the GIL), so the sweep is timed alone
   t0 = time.perf_counter()
