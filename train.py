@@ -56,6 +56,9 @@ class TrainArgs:
   """Exploration env steps to train for (rounded up to whole epochs)."""
   seed: int = 0
   """Seed of the networks, exploration and env sampling."""
+  seeds: tuple[int, ...] = ()
+  """Train these seeds side by side instead (one process each, sharing the device), into
+  OUT-sSEED (OUT default runs/ENV); --resume resumes each."""
   batch_size: int | None = None
   """Transitions per gradient step (default: mjx 8192, native 256)."""
   n_batches: int | None = None
@@ -130,7 +133,7 @@ class DivergedError(Exception):
 RESUME_MAY_CHANGE = ("total_steps", "checkpoint_every", "time_limit_s", "native_threads",
                      "devices", "distributed", "coordinator", "num_processes", "process_id")
 # Arguments about this invocation only, never compared with the run's.
-INVOCATION_ONLY = ("out", "resume", "init_from")
+INVOCATION_ONLY = ("out", "resume", "init_from", "seeds")
 
 
 def resolve(args: TrainArgs, backend: str) -> dict:
@@ -225,6 +228,8 @@ def load_init_source(src_dir: Path, agent, env):
 
 def main(args: TrainArgs) -> int:
   try:
+    if args.seeds:
+      return run_several(args)
     return run(args)
   except UsageError as e:
     print(f"train.py: error: {e}", file=sys.stderr)
@@ -232,6 +237,15 @@ def main(args: TrainArgs) -> int:
   except DivergedError as e:
     print(f"train.py: error: {e}", file=sys.stderr)
     return 3
+
+
+def run_several(args: TrainArgs) -> int:
+  from agents.seed_runs import run_seeds
+  if len(set(args.seeds)) != len(args.seeds):
+    raise UsageError(f"--seeds repeats a seed: {list(args.seeds)}")
+  if args.seed != TrainArgs().seed:
+    raise UsageError("give either --seed or --seeds")
+  return run_seeds(main, args, args.seeds, args.out or f"runs/{args.env}")
 
 
 def check_finite(m: dict, epoch: int, last_saved) -> None:
