@@ -3,6 +3,7 @@
   python eval.py RUN_DIR [--episodes 500000] [--record-steps 20000] [--render 8] [--out DIR]
   python eval.py compare RUN_DIR [RUN_DIR ...] [--out DIR]
   python eval.py slim RUN_DIR --out DIR   # a copy without the replay, small enough to move
+  python eval.py claims RUN_DIR [RUN_DIR ...]  # the paper's claims, measured and judged
 """
 
 from __future__ import annotations
@@ -51,6 +52,16 @@ class CompareArgs:
   """Output directory."""
   column: str = "test_return"
   """metrics.csv column of the training curves."""
+
+
+@dataclasses.dataclass
+class ClaimsArgs:
+  run_dirs: tyro.conf.Positional[tuple[str, ...]]
+  """Run directories: the seeds of each experiment (grouped by their env)."""
+  eval_dir: str = "eval"
+  """Folder of each run holding the final policy's eval (episodes.parquet)."""
+  out: str = "claims.csv"
+  """CSV of the claims: statement, measurable form, figures, verdict."""
 
 
 @dataclasses.dataclass
@@ -262,6 +273,20 @@ def compare(args: CompareArgs) -> int:
   return 0
 
 
+def claims(args: ClaimsArgs) -> int:
+  """The paper's claims C1-C8, each measured and judged (evaluation/claims.py)."""
+  from evaluation import claims as paper_claims
+  for r in map(Path, args.run_dirs):
+    for name in ("config.json", "metrics.csv"):
+      if not (r / name).exists():
+        raise EvalError(f"{r} has no {name}")
+  found = paper_claims.check(paper_claims.load_runs(args.run_dirs, args.eval_dir))
+  print(paper_claims.format_table(found))
+  paper_claims.write_csv(found, Path(args.out))
+  print(f"wrote {args.out}", file=sys.stderr)
+  return 0
+
+
 def slim(args: SlimArgs) -> int:
   """A GPU run's checkpoint holds its whole replay (GBs); eval.py reads only the weights and
   the normaliser. The copy keeps those and shrinks the replay to the smallest its settings
@@ -297,6 +322,8 @@ def main(argv: list[str]) -> int:
       return compare(tyro.cli(CompareArgs, args=argv[1:]))
     if argv[:1] == ["slim"]:
       return slim(tyro.cli(SlimArgs, args=argv[1:]))
+    if argv[:1] == ["claims"]:
+      return claims(tyro.cli(ClaimsArgs, args=argv[1:]))
     return evaluate(tyro.cli(EvalArgs, args=argv))
   except EvalError as e:
     print(f"eval.py: error: {e}", file=sys.stderr)
