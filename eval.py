@@ -190,9 +190,8 @@ def evaluate(args: EvalArgs) -> int:
     print(f"\r  {done:,}/{total:,} episodes  {rate:,.0f} episodes/s  "
           f"ETA {(total - done) / max(rate, 1e-9):.0f} s", end="", file=sys.stderr)
 
-  cols, records = sweep.sweep(env, agent.actor, ts.actor_params, ts.norm_o, ts.norm_g,
-                              args.episodes, chunk, jax.random.PRNGKey(args.seed), record,
-                              agent.cfg.norm_clip, progress, mesh, timing,
+  cols, records = sweep.sweep(env, agent.policy(ts), args.episodes, chunk,
+                              jax.random.PRNGKey(args.seed), record, progress, mesh, timing,
                               env_progress=float(ts.env_steps))
   print(f"\ncompiled in {timing['compile_s']:.1f} s; {args.episodes:,} episodes in "
         f"{timing['sweep_s']:.1f} s after compile "

@@ -46,7 +46,6 @@ class AgentConfig:
   """Std of the Gaussian action noise (times max_u)."""
   noise_eps_range: tuple[float, float] | None = None
   """If set, each env draws its own noise std uniformly from this range every cycle."""
-  clip_obs: float = 200.0
   norm_clip: float = 5.0
   norm_eps: float = 0.01
 

@@ -5,12 +5,8 @@ from __future__ import annotations
 import jax
 import jax.numpy as jnp
 
-from agents import normalizer
 from agents.her import Transitions
-
-
-def normalized_inputs(norm_o, norm_g, o, g, clip: float):
-  return normalizer.normalize(norm_o, o, clip), normalizer.normalize(norm_g, g, clip)
+from agents.policy import Policy
 
 
 def critic_target(r, q_next, gamma: float):
@@ -19,20 +15,24 @@ def critic_target(r, q_next, gamma: float):
   return jnp.clip(r + gamma * q_next, -1.0 / (1.0 - gamma), 0.0)
 
 
-def critic_loss(critic_params, target_actor_params, target_critic_params, actor, critic,
-                batch: Transitions, norm_o, norm_g, gamma: float, clip: float):
-  o, g = normalized_inputs(norm_o, norm_g, batch.o, batch.g, clip)
-  o2, _ = normalized_inputs(norm_o, norm_g, batch.o2, batch.g, clip)
-  u2 = actor.apply(target_actor_params, o2, g)
+def critic_loss(critic_params, target_policy: Policy, target_critic_params, critic,
+                batch: Transitions, gamma: float):
+  """Mean squared TD error of Q(o, g, u) against the target networks' bootstrap; the policy
+  argument is the target actor with the current normalizers."""
+  o, g = target_policy.inputs(batch.o, batch.g)
+  o2, _ = target_policy.inputs(batch.o2, batch.g)
+  u2 = target_policy.act(batch.o2, batch.g)
   q_next = critic.apply(target_critic_params, o2, g, u2)
   y = jax.lax.stop_gradient(critic_target(batch.r, q_next, gamma))
   q = critic.apply(critic_params, o, g, batch.u)
   return jnp.mean(jnp.square(y - q)), q
 
 
-def actor_loss(actor_params, critic_params, actor, critic, batch: Transitions, norm_o, norm_g,
-               clip: float, action_l2: float, max_u: float):
-  o, g = normalized_inputs(norm_o, norm_g, batch.o, batch.g, clip)
-  pi = actor.apply(actor_params, o, g)
+def actor_loss(actor_params, policy: Policy, critic_params, critic, batch: Transitions,
+               action_l2: float, max_u: float):
+  """-Q(o, g, pi(o, g)) plus the L2 penalty on pi / max_u, for the actor weights given."""
+  policy = policy.with_params(actor_params)
+  o, g = policy.inputs(batch.o, batch.g)
+  pi = policy.act(batch.o, batch.g)
   q = critic.apply(critic_params, o, g, pi)
   return -jnp.mean(q) + action_l2 * jnp.mean(jnp.square(pi / max_u))

@@ -7,8 +7,8 @@ import jax
 import jax.numpy as jnp
 from flax import struct
 
-from agents import normalizer
 from agents.config import AgentConfig
+from agents.policy import Policy
 from agents.replay import Episodes
 from evaluation.behaviour import STRATEGIES, episode_summary
 
@@ -70,8 +70,8 @@ def noise_scales(key, n: int, cfg: AgentConfig):
   return jax.random.uniform(key, (n,), minval=lo, maxval=hi)
 
 
-def rollout(env, actor, actor_params, norm_o, norm_g, key, n_explore: int, n_test: int,
-            progress, cfg: AgentConfig, constrain=lambda x: x):
+def rollout(env, policy: Policy, key, n_explore: int, n_test: int, progress, cfg: AgentConfig,
+            constrain=lambda x: x):
   """n_explore exploration episodes, then n_test of the deterministic policy, as one batch.
   Returns (Episodes of the exploration episodes, their RolloutStats, the test RolloutStats).
   `constrain` places batch arrays (sharding over devices)."""
@@ -83,13 +83,9 @@ def rollout(env, actor, actor_params, norm_o, norm_g, key, n_explore: int, n_tes
   noise_std = constrain(jnp.where(explore, noise_scales(k_noise, n, cfg), 0.0))
   random_eps = constrain(jnp.where(explore, cfg.random_eps, 0.0))
 
-  def policy(obs, k):
-    o = normalizer.normalize(norm_o, obs["observation"], cfg.norm_clip)
-    g = normalizer.normalize(norm_g, obs["desired_goal"], cfg.norm_clip)
-    return exploration_actions(k, actor.apply(actor_params, o, g), noise_std, random_eps, cfg)
-
   def body(state, k):
-    u = policy(state.obs, k)
+    u = policy.act(state.obs["observation"], state.obs["desired_goal"])
+    u = exploration_actions(k, u, noise_std, random_eps, cfg)
     nxt = constrain(jax.vmap(env.step)(state, u))
     test_flags = {f: nxt.info[f][n_explore:] for f in BEHAVIOUR_FLAGS if f in nxt.info}
     return nxt, (state.obs["observation"], state.obs["achieved_goal"], u, nxt.reward,

@@ -12,6 +12,7 @@ from flax import struct
 from agents import her, losses, normalizer, replay, sharding
 from agents.config import AgentConfig
 from agents.networks import Actor, Critic
+from agents.policy import Policy
 from agents.rollout import rollout, strategy_metrics
 
 
@@ -104,15 +105,24 @@ class DDPGHER:
     return self.constrain(her.sample(key, episodes, n_valid, batch_size, self.env.compute_reward,
                                      self.cfg.replay_strategy, self.cfg.replay_k))
 
+  def policy(self, ts: TrainingState) -> Policy:
+    """The deterministic policy of a state: its actor and normalizers."""
+    return Policy(ts.actor_params, ts.norm_o, ts.norm_g, self.actor, self.cfg.norm_clip)
+
+  def sample(self, key, ts: TrainingState, batch_size: int | None = None):
+    """A relabelled batch from the replay (batch_size default: the configured one)."""
+    return self._sample(key, ts.replay.data, ts.replay.size, batch_size or self.cfg.batch_size)
+
   def update(self, ts: TrainingState, key):
+    """One gradient step of the critic and the actor on a fresh batch."""
     cfg = self.cfg
-    batch = self._sample(key, ts.replay.data, ts.replay.size, cfg.batch_size)
+    batch = self.sample(key, ts)
+    policy = self.policy(ts)
     (c_loss, q), c_grads = jax.value_and_grad(losses.critic_loss, has_aux=True)(
-        ts.critic_params, ts.target_actor_params, ts.target_critic_params, self.actor,
-        self.critic, batch, ts.norm_o, ts.norm_g, self.gamma, cfg.norm_clip)
+        ts.critic_params, policy.with_params(ts.target_actor_params), ts.target_critic_params,
+        self.critic, batch, self.gamma)
     a_loss, a_grads = jax.value_and_grad(losses.actor_loss)(
-        ts.actor_params, ts.critic_params, self.actor, self.critic, batch, ts.norm_o,
-        ts.norm_g, cfg.norm_clip, cfg.action_l2, cfg.max_u)
+        ts.actor_params, policy, ts.critic_params, self.critic, batch, cfg.action_l2, cfg.max_u)
     c_upd, critic_opt = self.critic_tx.update(c_grads, ts.critic_opt, ts.critic_params)
     a_upd, actor_opt = self.actor_tx.update(a_grads, ts.actor_opt, ts.actor_params)
     ts = ts.replace(critic_params=optax.apply_updates(ts.critic_params, c_upd),
@@ -150,8 +160,8 @@ class DDPGHER:
     cfg = self.cfg
     key, k_roll, k_norm, k_upd = jax.random.split(ts.key, 4)
     episodes, stats, test_stats = rollout(
-        self.env, self.actor, ts.actor_params, ts.norm_o, ts.norm_g, k_roll, cfg.num_envs,
-        self.test_envs_per_cycle, ts.env_steps.astype(jnp.float32), cfg, self.constrain)
+        self.env, self.policy(ts), k_roll, cfg.num_envs, self.test_envs_per_cycle,
+        ts.env_steps.astype(jnp.float32), cfg, self.constrain)
     ts = self.store(ts, episodes, ~stats.fault, k_norm)
     ts = ts.replace(key=key, env_steps=ts.env_steps + cfg.num_envs * self.T)
     # 0 means once per cycle: grad_steps advances n_batches a cycle, so the last step of
@@ -192,15 +202,6 @@ class DDPGHER:
     metrics["params_finite"] = self.params_finite(ts)
     return ts, metrics
 
-  def test(self, actor_params, norm_o, norm_g, key, env_steps, n: int):
-    """n episodes of the deterministic policy alone. Its key is drawn from the state's key
-    without advancing it."""
-    _, _, stats = rollout(self.env, self.actor, actor_params, norm_o, norm_g,
-                          jax.random.fold_in(key, TEST_STREAM), 0, n,
-                          env_steps.astype(jnp.float32), self.cfg, self.constrain)
-    return {"test_success": stats.clean_mean(stats.success),
-            "test_return": stats.clean_mean(stats.ret)}
-
   def jit_epoch(self, like: TrainingState | None = None):
     """The jitted epoch (one program), with the state's buffers donated. On a mesh, pass a
     placed state as `like` so that every epoch returns the state with the shardings it came
@@ -210,11 +211,3 @@ class DDPGHER:
     shardings = jax.tree.map(lambda x: x.sharding, like)
     replicated = jax.sharding.NamedSharding(self.mesh, jax.sharding.PartitionSpec())
     return jax.jit(self.epoch, donate_argnums=0, out_shardings=(shardings, replicated))
-
-
-TEST_STREAM = 0x7E57  # fold_in tag of the test rollout's key
-
-
-def test_inputs(ts: TrainingState):
-  """The parts of the state the test rollout reads."""
-  return ts.actor_params, ts.norm_o, ts.norm_g, ts.key, ts.env_steps

@@ -17,12 +17,14 @@ import time
 from pathlib import Path
 
 import jax
+import jax.numpy as jnp
 import tyro
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 import mjx_envs  # noqa: E402
 from agents.config import AgentConfig  # noqa: E402
-from agents.training import DDPGHER, test_inputs  # noqa: E402
+from agents.rollout import rollout  # noqa: E402
+from agents.training import DDPGHER  # noqa: E402
 from mjx_envs.config import parse_overrides  # noqa: E402
 
 
@@ -64,7 +66,11 @@ def epoch_program(form: str, env, cfg: AgentConfig):
 
   def epoch(ts):
     ts, metrics = agent.epoch(ts)
-    return ts, {**metrics, **agent.test(*test_inputs(ts), n=cfg.num_test_envs)}
+    # the test episodes alone, after the cycles (a key of their own: the state's is kept)
+    _, _, stats = rollout(env, agent.policy(ts), jax.random.fold_in(ts.key, 1), 0,
+                          cfg.num_test_envs, ts.env_steps.astype(jnp.float32), agent.cfg)
+    return ts, {**metrics, "test_success": stats.clean_mean(stats.success),
+                "test_return": stats.clean_mean(stats.ret)}
   return jax.jit(epoch, donate_argnums=0), agent.init(jax.random.PRNGKey(0))
 
 

@@ -24,7 +24,7 @@ import tyro
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 import mjx_envs  # noqa: E402
-from agents import normalizer, replay  # noqa: E402
+from agents import replay  # noqa: E402
 from agents.config import AgentConfig  # noqa: E402
 from agents.rollout import rollout  # noqa: E402
 from agents.training import DDPGHER  # noqa: E402
@@ -128,18 +128,15 @@ def main(args: Args) -> dict:
   _, t_physics = timed(physics, jax.random.PRNGKey(1), seconds=args.seconds)
 
   def collect(ts):
-    return rollout(env, agent.actor, ts.actor_params, ts.norm_o, ts.norm_g, ts.key,
-                   args.num_envs, 0, 0.0, cfg)[0]
+    return rollout(env, agent.policy(ts), ts.key, args.num_envs, 0, 0.0, cfg)[0]
   _, t_collect = timed(collect, ts, seconds=args.seconds)
   episodes = jax.jit(collect)(ts)
 
-  def store_and_sample(ts, episodes):
-    rep = replay.insert(ts.replay, episodes)
-    fresh = agent._sample(ts.key, episodes, args.num_envs, args.num_envs * T)
-    norm_o = normalizer.update(ts.norm_o, fresh.o)
+  def store_and_sample(ts, episodes):  # what a cycle does between rollout and updates
+    ts = agent.store(ts, episodes, jnp.ones(args.num_envs, bool), ts.key)
     keys = jax.random.split(ts.key, args.n_batches)
-    batches = jax.vmap(lambda k: agent._sample(k, rep.data, rep.size, args.batch_size))(keys)
-    return rep.size, norm_o.mean.sum(), batches.r.sum()
+    batches = jax.vmap(lambda k: agent.sample(k, ts))(keys)
+    return ts.replay.size, ts.norm_o.mean.sum(), ts.norm_g.mean.sum(), batches.r.sum()
   _, t_replay = timed(store_and_sample, ts, episodes, seconds=args.seconds)
 
   ts = ts.replace(replay=replay.insert(ts.replay, episodes))

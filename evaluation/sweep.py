@@ -9,28 +9,26 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from agents import normalizer
 from evaluation.behaviour import episode_summary
 
 FLAG_NAMES = ("is_success", "grasped", "touching", "box_on_table", "box_airborne",
               "crossed_barrier", "in_ditch", "physics_fault")
 
 
-def make_chunk_fn(env, actor, chunk: int, norm_clip: float = 5.0, record: bool = False,
-                  constrain=lambda x: x, progress: float = 0.0):
-  """fn(actor_params, norm_o, norm_g, key) -> (per-episode columns, per-step records or None)
-  for `chunk` episodes; `constrain` places the batch arrays (sharding over devices)."""
+def make_chunk_fn(env, chunk: int, record: bool = False, constrain=lambda x: x,
+                  progress: float = 0.0):
+  """fn(policy, key) -> (per-episode columns, per-step records or None) for `chunk` episodes
+  of the deterministic agents.policy.Policy; `constrain` places the batch arrays (sharding
+  over devices); targets come from the region at global env step `progress`."""
   origin = jnp.asarray(env.scene.init_grip_pos, jnp.float32)
   rest_z = float(env.scene.box_rest_z)
 
-  def run(actor_params, norm_o, norm_g, key):
+  def run(policy, key):
     keys = constrain(jax.random.split(key, chunk))
     state = constrain(jax.vmap(env.reset, in_axes=(0, None))(keys, progress))
 
     def body(state, _):
-      o = normalizer.normalize(norm_o, state.obs["observation"], norm_clip)
-      g = normalizer.normalize(norm_g, state.obs["desired_goal"], norm_clip)
-      u = actor.apply(actor_params, o, g)
+      u = policy.act(state.obs["observation"], state.obs["desired_goal"])
       nxt = constrain(jax.vmap(env.step)(state, u))
       flags = {k: nxt.info[k] for k in FLAG_NAMES}
       out = (flags, nxt.obs["achieved_goal"], nxt.reward)
@@ -56,9 +54,8 @@ def make_chunk_fn(env, actor, chunk: int, norm_clip: float = 5.0, record: bool =
   return run
 
 
-def sweep(env, actor, params, norm_o, norm_g, episodes: int, chunk: int, key, record_steps: int,
-          norm_clip: float = 5.0, progress=None, mesh=None, timing: dict | None = None,
-          env_progress: float = 0.0):
+def sweep(env, policy, episodes: int, chunk: int, key, record_steps: int, progress=None,
+          mesh=None, timing: dict | None = None, env_progress: float = 0.0):
   """Columns of `episodes` episodes (numpy), and per-step records of the first record_steps.
   With a mesh, each chunk's episodes are sharded over its devices. `timing`, if given, gets
   compile_s, start (perf_counter when the sweep begins, after compile) and sweep_s (the
@@ -72,14 +69,14 @@ def sweep(env, actor, params, norm_o, norm_g, episodes: int, chunk: int, key, re
   constrain = lambda tree: sharding.constrain_batch(tree, mesh)
   if mesh is not None:  # the weights on every device of the mesh
     replicated = jax.sharding.NamedSharding(mesh, jax.sharding.PartitionSpec())
-    params, norm_o, norm_g = jax.device_put((params, norm_o, norm_g), replicated)
-  fns = [jax.jit(make_chunk_fn(env, actor, chunk, norm_clip, record=rec, constrain=constrain,
+    policy = jax.device_put(policy, replicated)
+  fns = [jax.jit(make_chunk_fn(env, chunk, record=rec, constrain=constrain,
                                progress=env_progress))
          for rec in ([False, True] if record_steps > 0 else [False])]
   # compiled ahead, side by side (XLA compiles release the GIL), so the sweep is timed alone
   t0 = time.perf_counter()
   with concurrent.futures.ThreadPoolExecutor(len(fns)) as pool:
-    compiled = list(pool.map(lambda f: f.lower(params, norm_o, norm_g, key).compile(), fns))
+    compiled = list(pool.map(lambda f: f.lower(policy, key).compile(), fns))
   env.physics.build_kernels()  # warp's kernels: a compile, not part of the sweep
   timing["compile_s"] = time.perf_counter() - t0
   run, run_rec = compiled[0], (compiled[1] if len(compiled) > 1 else None)
@@ -92,9 +89,9 @@ def sweep(env, actor, params, norm_o, norm_g, episodes: int, chunk: int, key, re
     plan.append((run_rec if (run_rec is not None and start < record_steps) else run, sub, start))
     start += chunk
   cols, recs = [], []
-  pending = plan[0][0](params, norm_o, norm_g, plan[0][1])
+  pending = plan[0][0](policy, plan[0][1])
   for i, (_, _, start) in enumerate(plan):
-    nxt = plan[i + 1][0](params, norm_o, norm_g, plan[i + 1][1]) if i + 1 < len(plan) else None
+    nxt = plan[i + 1][0](policy, plan[i + 1][1]) if i + 1 < len(plan) else None
     c, r = jax.device_get(pending)
     pending = nxt
     take = min(chunk, episodes - start)

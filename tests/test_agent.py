@@ -307,8 +307,7 @@ def test_test_episodes_in_a_rollout_follow_the_deterministic_policy():
   for name, noise in {"mild": dict(noise_eps=0.05, random_eps=0.0),
                       "wild": dict(noise_eps=0.9, random_eps=1.0)}.items():
     out[name] = jax.jit(lambda ts, cfg=agent.cfg.replace(**noise): rollout(
-        env, agent.actor, ts.actor_params, ts.norm_o, ts.norm_g, jax.random.PRNGKey(7), 4, 3,
-        0.0, cfg))(ts)
+        env, agent.policy(ts), jax.random.PRNGKey(7), 4, 3, 0.0, cfg))(ts)
   (ep_mild, train_mild, test_mild), (ep_wild, train_wild, test_wild) = out["mild"], out["wild"]
   assert ep_mild.u.shape == (4, env.episode_length, env.action_size)
   assert ep_mild.obs.shape == (4, env.episode_length + 1, env.observation_size)

@@ -14,6 +14,7 @@ import pytest
 import mjx_envs
 from agents import normalizer
 from evaluation import behaviour, tables
+from agents.policy import Policy
 from evaluation.sweep import FLAG_NAMES, make_chunk_fn
 from mjx_envs import readout
 
@@ -267,7 +268,7 @@ def test_table_and_summary_name_each_strategy_by_its_label(tmp_path):
 # Sweep columns -----------------------------------------------------------------------------------
 
 class GoalSeeker:
-  """A stand-in actor (make_chunk_fn calls only .apply): heads the grip for the goal. With an
+  """A stand-in actor (a Policy calls only its .apply): heads the grip for the goal. With an
   identity normaliser it sees the raw observation and goal."""
 
   @staticmethod
@@ -292,8 +293,9 @@ def test_sweep_columns_of_reach_episodes_that_reach_their_goals():
                       target_range=(0.05, 0.05, 0.05))
   origin = np.asarray(env.scene.init_grip_pos, np.float32)
   T, n = env.episode_length, 3
-  fn = jax.jit(make_chunk_fn(env, GoalSeeker(), n, record=True))
-  cols, rec = jax.device_get(fn(None, _identity(10), _identity(3), jax.random.PRNGKey(2)))
+  fn = jax.jit(make_chunk_fn(env, n, record=True))
+  policy = Policy(None, _identity(10), _identity(3), GoalSeeker())
+  cols, rec = jax.device_get(fn(policy, jax.random.PRNGKey(2)))
   goal, ag = np.asarray(rec["desired_goal"]), np.asarray(rec["box_pos"])  # ag: the grip
   assert ag.shape == (n, T + 1, 3)
   tx, ty = np.asarray(cols["target_x"]), np.asarray(cols["target_y"])
@@ -322,8 +324,9 @@ def test_sweep_columns_of_reach_episodes_that_reach_their_goals():
 def test_sweep_columns_of_wall_episodes_in_the_task_frame():
   env = mjx_envs.make("wall", backend="native")
   n = 2
-  fn = jax.jit(make_chunk_fn(env, StandStill(), n))
-  cols, _ = jax.device_get(fn(None, _identity(25), _identity(3), jax.random.PRNGKey(1)))
+  fn = jax.jit(make_chunk_fn(env, n))
+  cols, _ = jax.device_get(fn(Policy(None, _identity(25), _identity(3), StandStill()),
+                              jax.random.PRNGKey(1)))
   tx, ty = np.asarray(cols["target_x"]), np.asarray(cols["target_y"])
   # the paper's targets: x in 40 +- 15 cm beyond the gripper's start, y within 15 cm
   assert ((tx >= 0.25 - 1e-5) & (tx <= 0.55 + 1e-5)).all(), tx

@@ -259,9 +259,9 @@ def test_rollout_stores_obs_before_the_action_and_the_final_obs_last():
   n_explore, n_test = 6, 2
 
   def run(cfg):
-    return jax.jit(lambda p, no, ng: rollout(env, agent.actor, p, no, ng, jax.random.PRNGKey(5),
-                                             n_explore, n_test, 0.0, cfg))(ts.actor_params,
-                                                                          norm_o, norm_g)
+    policy = agent.policy(ts).replace(norm_o=norm_o, norm_g=norm_g)
+    return jax.jit(lambda pol: rollout(env, pol, jax.random.PRNGKey(5), n_explore, n_test, 0.0,
+                                       cfg))(policy)
 
   for cfg in (agent.cfg, agent.cfg.replace(random_eps=0.0, noise_eps=0.0)):
     out = run(cfg)

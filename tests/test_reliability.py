@@ -57,8 +57,7 @@ def injected_rollouts():
     env = native_env("push", fault_injection_prob=p)
     agent = DDPGHER(env, cfg)
     ts = agent.init(jax.random.PRNGKey(1))
-    run = jax.jit(lambda ts, key: rollout(env, agent.actor, ts.actor_params, ts.norm_o, ts.norm_g,
-                                          key, cfg.num_envs, 2, 0.0, cfg))
+    run = jax.jit(lambda ts, key: rollout(env, agent.policy(ts), key, cfg.num_envs, 2, 0.0, cfg))
     out[p] = (agent, ts, run(ts, jax.random.PRNGKey(7)))
   return out
 
