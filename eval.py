@@ -211,7 +211,8 @@ def evaluate(args: EvalArgs) -> int:
   figures.success_density({env.name: table}, out / "figures" / "success_density.png")
   if records is not None:
     picks = pick_panel_episodes(records, table, len(records["action"]))
-    figures.episode_panels(records, picks, env.dt, out / "figures" / "episodes.png")
+    figures.episode_panels(records, picks, env.dt, out / "figures" / "episodes.png",
+                           env.observation_layout)
   if args.render:
     render_videos(env, records, args.render, out / "videos")
   for r in rows:

@@ -12,9 +12,8 @@ from agents.policy import Policy
 from agents.replay import Episodes
 from evaluation.behaviour import STRATEGIES, episode_summary
 
-# the per-step flags evaluation.behaviour reads to label an episode
-BEHAVIOUR_FLAGS = ("is_success", "grasped", "touching", "box_on_table", "box_airborne",
-                   "crossed_barrier", "in_ditch", "physics_fault")
+# the per-step flags evaluation.behaviour reads to label an episode: all the env has
+from mjx_envs.readout import INFO_KEYS as BEHAVIOUR_FLAGS  # noqa: E402
 
 
 def strategy_metrics(stats: RolloutStats) -> dict:

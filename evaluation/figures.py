@@ -49,14 +49,16 @@ def attempts_vs_steps_left(table: dict, path: Path) -> None:
   plt.close(fig)
 
 
-def episode_panels(records: dict, episodes: list[tuple[int, str]], dt: float, path: Path):
+def episode_panels(records: dict, episodes: list[tuple[int, str]], dt: float, path: Path,
+                   layout: dict[str, slice]):
   """Fig. 4: per-episode panels of gripper and box height and x, finger opening and contacts."""
   n = max(len(episodes), 1)
   fig, axes = plt.subplots(3, n, figsize=(3.2 * n, 7), squeeze=False, sharex=True)
   for j, (i, title) in enumerate(episodes):
     obs = records["observation"][i]
     t = np.arange(obs.shape[0]) * dt
-    grip, box, fingers = obs[:, 0:3], obs[:, 3:6], obs[:, 9:11].sum(-1)
+    grip, box = obs[:, layout["grip_pos"]], obs[:, layout["box_pos"]]
+    fingers = obs[:, layout["finger_pos"]].sum(-1)
     ax = axes[0, j]
     ax.plot(t, grip[:, 2], label="gripper z")
     ax.plot(t, box[:, 2], label="box z")

@@ -11,8 +11,7 @@ import numpy as np
 
 from evaluation.behaviour import episode_summary
 
-FLAG_NAMES = ("is_success", "grasped", "touching", "box_on_table", "box_airborne",
-              "crossed_barrier", "in_ditch", "physics_fault")
+from mjx_envs.readout import INFO_KEYS as FLAG_NAMES  # noqa: E402  the env's per-step flags
 
 
 def make_chunk_fn(env, chunk: int, record: bool = False, constrain=lambda x: x,

@@ -23,11 +23,6 @@ def make_renderer(mj_model, height: int = 360, width: int = 480):
         "run with MUJOCO_GL=egl (Mesa's EGL, or a GPU driver) or MUJOCO_GL=osmesa") from None
 
 
-def _qpos_of(native_data) -> np.ndarray:
-  bits = np.ascontiguousarray(np.asarray(native_data.qpos_bits), np.uint32)
-  return bits.view(np.float64)
-
-
 def replay_frames(native_env, box_xy0, goal, actions, renderer, camera: str = "side"):
   """Frames of the episode that starts with the box at box_xy0 and applies `actions`."""
   import jax
@@ -35,14 +30,7 @@ def replay_frames(native_env, box_xy0, goal, actions, renderer, camera: str = "s
   import mujoco
 
   m = native_env.mj_model
-  adr = native_env.scene.box_qpos_adr
-  qpos = jnp.asarray(native_env.scene.init_qpos, jnp.float32)
-  if adr >= 0:
-    qpos = qpos.at[adr:adr + 7].set(jnp.array(
-        [box_xy0[0], box_xy0[1], native_env.scene.box_rest_z, 1, 0, 0, 0], jnp.float32))
-  data = native_env.physics.reset(qpos, jnp.asarray(native_env.scene.init_grip_pos, jnp.float32),
-                                  jnp.zeros(m.nu, jnp.float32))
-  state = native_env._state(data, jnp.asarray(goal, jnp.float32), jnp.zeros((), jnp.int32))
+  state = jax.jit(native_env.reset_to)(jnp.asarray(box_xy0), jnp.asarray(goal))
   step = jax.jit(native_env.step)
   d = mujoco.MjData(m)
   target = m.site("target").id
@@ -51,7 +39,7 @@ def replay_frames(native_env, box_xy0, goal, actions, renderer, camera: str = "s
   frames = []
   try:
     for t in range(len(actions) + 1):
-      d.qpos[:] = _qpos_of(state.data)
+      d.qpos[:] = native_env.qpos_qvel(state.data)[0]
       mujoco.mj_forward(m, d)
       renderer.update_scene(d, camera=camera)
       frames.append(renderer.render().copy())

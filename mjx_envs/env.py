@@ -74,17 +74,42 @@ class Env:
   def reset(self, key, progress=0.0) -> State:
     """A new episode: box and target sampled from `key`; `progress` = global env steps."""
     k_box, k_goal = jax.random.split(key)
-    qpos = self._init_qpos
-    if self.config.has_object:
-      xy = sampling.sample_box_xy(k_box, self.config, self.scene)
-      adr = self.scene.box_qpos_adr
-      box = jnp.concatenate([xy, jnp.array([self.scene.box_rest_z, 1.0, 0.0, 0.0, 0.0])])
-      qpos = qpos.at[adr:adr + 7].set(box)
+    box_xy = sampling.sample_box_xy(k_box, self.config, self.scene) \
+        if self.config.has_object else None
     goal = sampling.sample_target(k_goal, self.config, self.scene, progress)
+    return self._start(box_xy, goal, self._draw_fault_step(key))
+
+  def reset_to(self, box_xy, goal) -> State:
+    """A new episode with the box resting at `box_xy` (world frame; ignored without a box)
+    and the target at `goal` (3,): scripted episodes and replays of recorded ones."""
+    box_xy = jnp.asarray(box_xy, jnp.float32) if self.config.has_object else None
+    return self._start(box_xy, jnp.asarray(goal, jnp.float32), jnp.full((), -1, jnp.int32))
+
+  def _start(self, box_xy, goal, fault_step) -> State:
+    qpos = self._init_qpos
+    if box_xy is not None:
+      adr = self.scene.box_qpos_adr
+      box = jnp.concatenate([box_xy, jnp.array([self.scene.box_rest_z, 1.0, 0.0, 0.0, 0.0])])
+      qpos = qpos.at[adr:adr + 7].set(box)
     ctrl = jnp.zeros(self.mj_model.nu, jnp.float32)
     data = self.physics.reset(qpos, self._init_grip, ctrl)
-    return self._state(data, goal, jnp.zeros((), jnp.int32),
-                       fault_step=self._draw_fault_step(key))
+    return self._state(data, goal, jnp.zeros((), jnp.int32), fault_step=fault_step)
+
+  # Layout of what the env returns, by name ---------------------------------------------------
+
+  @property
+  def observation_layout(self) -> dict[str, slice]:
+    """Where each named part of the observation vector lies (readout.observation's order)."""
+    return readout.observation_layout(self.config.has_object, self.config.drop_box_rotation)
+
+  @property
+  def info_keys(self) -> tuple[str, ...]:
+    """The names of the per-step flags in State.info."""
+    return readout.INFO_KEYS
+
+  def qpos_qvel(self, data):
+    """(qpos, qvel) of one env's physics state, as float arrays (float64 on native)."""
+    return self.physics.qpos_qvel(data)
 
   def _draw_fault_step(self, key):
     """With probability fault_injection_prob, a uniform step of the episode, else -1."""
@@ -137,6 +162,6 @@ class Env:
            "desired_goal": goal}
     rew = jnp.where(fault, -1.0, rew)
     info = {k: v & ~fault for k, v in readout.info_flags(r, self.scene, rew == 0.0).items()}
-    info["physics_fault"] = fault
+    info["physics_fault"] = fault  # readout.INFO_KEYS lists them all
     return State(data=data, obs=obs, reward=rew, done=steps >= self.episode_length, info=info,
                  steps=steps, fault_step=jnp.asarray(fault_step, jnp.int32))

@@ -75,6 +75,25 @@ def observation(r: Readout, dt: float, has_object: bool, drop_box_rotation: bool
   return jnp.concatenate(parts, -1)
 
 
+def observation_layout(has_object: bool, drop_box_rotation: bool) -> dict[str, slice]:
+  """Name -> slice of the vector `observation` builds (velocities are already x dt)."""
+  if not has_object:
+    parts = [("grip_pos", 3), ("finger_pos", 2), ("grip_velp", 3), ("finger_vel", 2)]
+  else:
+    parts = [("grip_pos", 3), ("box_pos", 3), ("box_rel_pos", 3), ("finger_pos", 2)]
+    if not drop_box_rotation:
+      parts.append(("box_euler", 3))
+    parts.append(("box_rel_velp", 3))
+    if not drop_box_rotation:
+      parts.append(("box_velr", 3))
+    parts += [("grip_velp", 3), ("finger_vel", 2)]
+  layout, start = {}, 0
+  for name, size in parts:
+    layout[name] = slice(start, start + size)
+    start += size
+  return layout
+
+
 def achieved_goal(r: Readout, has_object: bool):
   return r.box_pos if has_object else r.grip_pos
 
@@ -114,7 +133,7 @@ def info_flags(r: Readout, scene: Scene, success):
     in_ditch = jnp.zeros_like(touching)
   crossed = box_x > scene.barrier_far_x if np.isfinite(scene.barrier_far_x) else \
       jnp.zeros_like(touching)
-  return {
+  flags = {
       "is_success": success,
       "grasped": grasped,
       "touching": touching,
@@ -123,3 +142,9 @@ def info_flags(r: Readout, scene: Scene, success):
       "crossed_barrier": crossed,
       "in_ditch": in_ditch,
   }
+  return flags
+
+
+# The per-step flags of State.info: those of info_flags, and the env's physics_fault.
+INFO_KEYS = ("is_success", "grasped", "touching", "box_on_table", "box_airborne",
+             "crossed_barrier", "in_ditch", "physics_fault")

@@ -105,7 +105,9 @@ def test_every_figure_is_drawn_from_a_tiny_table(tmp_path):
              "desired_goal": rng.normal(size=(n, 3)), "box_pos": rng.normal(size=(n, T + 1, 3))}
   for k in ("touching", "grasped", "box_airborne", "is_success"):
     records[k] = rng.random((n, T)) < 0.5
-  figures.episode_panels(records, [(0, "grab"), (2, "punch")], 0.046, tmp_path / "c.png")
+  from mjx_envs.readout import observation_layout
+  figures.episode_panels(records, [(0, "grab"), (2, "punch")], 0.046, tmp_path / "c.png",
+                         observation_layout(True, False))
   run = tmp_path / "run"
   run.mkdir()
   (run / "metrics.csv").write_text("epoch,env_steps,test_return\n1,100,-50\n2,200,-30\n")

@@ -67,6 +67,10 @@ class MjxPhysics:
     return d.replace(qpos=jnp.where(where, jnp.nan, d.qpos))
 
   @staticmethod
+  def qpos_qvel(d: mjx.Data):
+    return d.qpos, d.qvel
+
+  @staticmethod
   def fault(d: mjx.Data):
     """A non-finite state: NaN propagates through every later substep of this env."""
     return ~(jnp.isfinite(d.qpos).all() & jnp.isfinite(d.qvel).all())

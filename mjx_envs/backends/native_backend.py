@@ -149,6 +149,11 @@ class NativePhysics:
   def fault(d: NativeData):
     return d.fault
 
+  @staticmethod
+  def qpos_qvel(d: NativeData):
+    """The float64 qpos and qvel of a state (on the host: the bits decoded)."""
+    return (_from_bits(np.asarray(d.qpos_bits)), _from_bits(np.asarray(d.qvel_bits)))
+
   def build_kernels(self) -> None:
     """Nothing is built at first use (the backend protocol's hook for warp)."""
 
