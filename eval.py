@@ -3,6 +3,7 @@
   python eval.py RUN_DIR [--episodes 500000] [--record-steps 20000] [--render 8] [--out DIR]
   python eval.py compare RUN_DIR [RUN_DIR ...] [--out DIR]
   python eval.py slim RUN_DIR --out DIR   # a copy without the replay, small enough to move
+  python eval.py export RUN_DIR --out DIR # the policy alone (< 1 MB), evaluated like a run
   python eval.py claims RUN_DIR [RUN_DIR ...]  # the paper's claims, measured and judged
 """
 
@@ -65,6 +66,15 @@ class ClaimsArgs:
 
 
 @dataclasses.dataclass
+class ExportArgs:
+  run_dir: tyro.conf.Positional[str]
+  """Run directory written by train.py."""
+  out: str
+  """New directory: the run's config and metrics and its latest policy (actor weights and
+  normalizers, policy.msgpack, under 1 MB), which eval.py evaluates like a run."""
+
+
+@dataclasses.dataclass
 class SlimArgs:
   run_dir: tyro.conf.Positional[str]
   """Run directory written by train.py."""
@@ -78,10 +88,19 @@ class EvalError(Exception):
 
 def load_run(run_dir: Path, backend: str, mesh=None, max_envs: int = 0, env_set=()):
   """evaluation.runs.load_run, its errors as EvalError."""
-  from evaluation.runs import RunError, load_run as load
+  from evaluation import runs
   try:
-    return load(run_dir, backend, mesh, max_envs, env_set)
-  except RunError as e:
+    return runs.load_run(run_dir, backend, mesh, max_envs, env_set)
+  except runs.RunError as e:
+    raise EvalError(str(e)) from None
+
+
+def load_policy(run_dir: Path, backend: str, mesh=None, max_envs: int = 0, env_set=()):
+  """evaluation.runs.load_policy (a run or an exported policy), its errors as EvalError."""
+  from evaluation import runs
+  try:
+    return runs.load_policy(run_dir, backend, mesh, max_envs, env_set)
+  except runs.RunError as e:
     raise EvalError(str(e)) from None
 
 
@@ -135,11 +154,12 @@ def evaluate(args: EvalArgs) -> int:
   if backend == "warp" and mesh is not None:
     raise EvalError("the warp backend runs on one device (--devices 1)")
   chunk = args.chunk or (8192 if backend in ("mjx", "warp") else 512)
-  env, agent, ts, epoch = load_run(run_dir, backend, mesh, max_envs=min(chunk, args.episodes),
-                                   env_set=args.env_set)
+  env, policy, epoch, env_steps = load_policy(run_dir, backend, mesh,
+                                              max_envs=min(chunk, args.episodes),
+                                              env_set=args.env_set)
   out = Path(args.out) if args.out else run_dir / "eval"
   (out / "figures").mkdir(parents=True, exist_ok=True)
-  write_settings(out / "eval_settings.json", run_dir, env, epoch, args, int(ts.env_steps))
+  write_settings(out / "eval_settings.json", run_dir, env, epoch, args, env_steps)
   record = min(args.record_steps, args.episodes)
   # targets from the region the run ended with (it moves or grows in the ancillary runs)
   print(f"eval {env.name} (epoch {epoch}) on {env.backend}: {args.episodes:,} episodes in "
@@ -151,9 +171,9 @@ def evaluate(args: EvalArgs) -> int:
     print(f"\r  {done:,}/{total:,} episodes  {rate:,.0f} episodes/s  "
           f"ETA {(total - done) / max(rate, 1e-9):.0f} s", end="", file=sys.stderr)
 
-  cols, records = sweep.sweep(env, agent.policy(ts), args.episodes, chunk,
+  cols, records = sweep.sweep(env, policy, args.episodes, chunk,
                               jax.random.PRNGKey(args.seed), record, progress, mesh, timing,
-                              env_progress=float(ts.env_steps))
+                              env_progress=float(env_steps))
   print(f"\ncompiled in {timing['compile_s']:.1f} s; {args.episodes:,} episodes in "
         f"{timing['sweep_s']:.1f} s after compile "
         f"({args.episodes / timing['sweep_s']:,.0f} episodes/s)", file=sys.stderr)
@@ -248,6 +268,20 @@ def claims(args: ClaimsArgs) -> int:
   return 0
 
 
+def export(args: ExportArgs) -> int:
+  from evaluation import runs
+  dst = Path(args.out)
+  if dst.exists() and any(dst.iterdir()):
+    raise EvalError(f"{dst} exists and is not empty (export writes a new directory)")
+  try:
+    epoch = runs.export_policy(Path(args.run_dir), dst)
+  except runs.RunError as e:
+    raise EvalError(str(e)) from None
+  size = (dst / runs.POLICY_FILE).stat().st_size
+  print(f"wrote {dst} (epoch {epoch}, policy {size / 1024:.0f} KB)", file=sys.stderr)
+  return 0
+
+
 def slim(args: SlimArgs) -> int:
   """A GPU run's checkpoint holds its whole replay (GBs); eval.py reads only the weights and
   the normaliser. The copy keeps those and shrinks the replay to the smallest its settings
@@ -283,6 +317,8 @@ def main(argv: list[str]) -> int:
       return compare(tyro.cli(CompareArgs, args=argv[1:]))
     if argv[:1] == ["slim"]:
       return slim(tyro.cli(SlimArgs, args=argv[1:]))
+    if argv[:1] == ["export"]:
+      return export(tyro.cli(ExportArgs, args=argv[1:]))
     if argv[:1] == ["claims"]:
       return claims(tyro.cli(ClaimsArgs, args=argv[1:]))
     return evaluate(tyro.cli(EvalArgs, args=argv))

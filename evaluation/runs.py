@@ -1,27 +1,22 @@
 """A trained run read back: its env (with its own scene settings, and any asked for on top),
-its agent and its latest good checkpoint. What eval.py and the benches evaluate."""
+its agent and its latest good checkpoint; or a policy exported from one (POLICY_FILE: the
+actor's weights and the normalizers alone, well under 1 MB, checked by its SHA-256). What
+eval.py and the benches evaluate."""
 
 from __future__ import annotations
 
+import hashlib
 import json
 from pathlib import Path
+
+POLICY_FILE = "policy.msgpack"
 
 
 class RunError(Exception):
   """A run directory that cannot be read; the message is one line."""
 
 
-def load_run(run_dir: Path, backend: str, mesh=None, max_envs: int = 0, env_set=()):
-  """(env, agent, training state, epoch) of a run's latest good checkpoint; max_envs: the
-  largest vmapped batch the env will see (the warp backend sizes its contact pool for it);
-  env_set: KEY=VALUE settings applied over the run's own."""
-  import jax
-  import mjx_envs
-  from mjx_envs.config import parse_overrides
-  from agents import checkpoint
-  from agents.config import AgentConfig
-  from agents.training import DDPGHER
-
+def _config(run_dir: Path) -> dict:
   run_dir = Path(run_dir)
   if not run_dir.is_dir():
     raise RunError(f"{run_dir} is not a directory")
@@ -30,11 +25,18 @@ def load_run(run_dir: Path, backend: str, mesh=None, max_envs: int = 0, env_set=
     raise RunError(f"{run_dir} is not a run directory (no config.json)")
   try:
     cfg = json.loads(cfg_path.read_text())
-    env_name = cfg["env"]
-  except (json.JSONDecodeError, KeyError) as e:
+    cfg["env"]
+  except (json.JSONDecodeError, KeyError, TypeError) as e:
     raise RunError(f"{cfg_path} is unreadable ({e})") from None
-  if checkpoint.latest_epoch(run_dir) is None:
-    raise RunError(f"{run_dir} has no checkpoint (train longer, or check --out)")
+  return cfg
+
+
+def _env_and_agent(run_dir: Path, cfg: dict, backend: str, max_envs: int, env_set):
+  import mjx_envs
+  from mjx_envs.config import parse_overrides
+  from agents.config import AgentConfig
+  from agents.training import DDPGHER
+  cfg_path = Path(run_dir) / "config.json"
   try:
     agent_cfg = AgentConfig.from_dict(cfg)
   except (ValueError, TypeError) as e:
@@ -45,12 +47,81 @@ def load_run(run_dir: Path, backend: str, mesh=None, max_envs: int = 0, env_set=
     raise RunError(f"{cfg_path}: bad env_set ({e})") from None
   try:
     extra = parse_overrides(env_set)
-    env = mjx_envs.make(env_name, backend=backend, max_envs=max_envs,
+    env = mjx_envs.make(cfg["env"], backend=backend, max_envs=max_envs,
                         **{**run_overrides, **extra})
   except (ValueError, TypeError) as e:
     raise RunError(f"--env-set: {e}") from None
+  return env, DDPGHER(env, agent_cfg)
+
+
+def export_policy(run_dir: Path, out: Path) -> int:
+  """Write a run's latest good policy to out/ (config.json, metrics.csv, POLICY_FILE and its
+  digest); returns its epoch."""
+  import shutil
+  from flax import serialization
+  env, agent, ts, epoch = load_run(run_dir, "native")
+  out = Path(out)
+  out.mkdir(parents=True, exist_ok=True)
+  blob = serialization.to_bytes({"actor_params": ts.actor_params, "norm_o": ts.norm_o,
+                                 "norm_g": ts.norm_g, "epoch": epoch,
+                                 "env_steps": int(ts.env_steps)})
+  (out / POLICY_FILE).write_bytes(blob)
+  (out / (POLICY_FILE + ".sha256")).write_text(hashlib.sha256(blob).hexdigest() + "\n")
+  shutil.copy(Path(run_dir) / "config.json", out / "config.json")
+  if (Path(run_dir) / "metrics.csv").exists():
+    shutil.copy(Path(run_dir) / "metrics.csv", out / "metrics.csv")
+  return epoch
+
+
+def load_policy(run_dir: Path, backend: str, mesh=None, max_envs: int = 0, env_set=()):
+  """(env, Policy, epoch, env steps) of a run's latest good checkpoint, or of an exported
+  policy (a directory with POLICY_FILE)."""
+  run_dir = Path(run_dir)
+  path = run_dir / POLICY_FILE
+  if not path.exists():
+    env, agent, ts, epoch = load_run(run_dir, backend, mesh, max_envs, env_set)
+    return env, agent.policy(ts), epoch, int(ts.env_steps)
+  import jax
+  import numpy as np
+  from flax import serialization
+  cfg = _config(run_dir)
+  env, agent = _env_and_agent(run_dir, cfg, backend, max_envs, env_set)
+  blob = path.read_bytes()
+  digest = run_dir / (POLICY_FILE + ".sha256")
+  if not digest.exists() or digest.read_text().strip() != hashlib.sha256(blob).hexdigest():
+    raise RunError(f"{path} is damaged or has no {digest.name} (its SHA-256 does not match)")
+  ts = jax.eval_shape(agent._init, jax.random.PRNGKey(0))
+  like = {"actor_params": ts.actor_params, "norm_o": ts.norm_o, "norm_g": ts.norm_g,
+          "epoch": 0, "env_steps": 0}
+  try:
+    saved = serialization.from_bytes(jax.tree.map(lambda x: x, like), blob)
+  except Exception as e:  # msgpack reports a wrong shape or structure in many forms
+    raise RunError(f"{path} does not fit a {cfg['env']} policy ({type(e).__name__})") from None
+  shapes = lambda tree: [getattr(x, "shape", None) for x in jax.tree.leaves(tree)]
+  if shapes(saved["actor_params"]) != shapes(like["actor_params"]) or \
+      shapes(saved["norm_o"]) != shapes(like["norm_o"]):
+    raise RunError(f"{path} does not fit a {cfg['env']} policy (other network shapes)")
+  leaves = jax.tree.leaves((saved["actor_params"], saved["norm_o"], saved["norm_g"]))
+  if not all(np.isfinite(np.asarray(x)).all() for x in leaves):
+    raise RunError(f"{path} holds non-finite weights")
+  policy = agent.policy(ts).replace(actor_params=saved["actor_params"],
+                                    norm_o=saved["norm_o"], norm_g=saved["norm_g"])
+  return env, policy, int(saved["epoch"]), int(saved["env_steps"])
+
+
+def load_run(run_dir: Path, backend: str, mesh=None, max_envs: int = 0, env_set=()):
+  """(env, agent, training state, epoch) of a run's latest good checkpoint; max_envs: the
+  largest vmapped batch the env will see (the warp backend sizes its contact pool for it);
+  env_set: KEY=VALUE settings applied over the run's own."""
+  import jax
+  from agents import checkpoint
+
+  run_dir = Path(run_dir)
+  cfg = _config(run_dir)
+  if checkpoint.latest_epoch(run_dir) is None:
+    raise RunError(f"{run_dir} has no checkpoint (train longer, or check --out)")
+  env, agent = _env_and_agent(run_dir, cfg, backend, max_envs, env_set)
   # restored on one device: the sweep needs only the weights and the normaliser
-  agent = DDPGHER(env, agent_cfg)
   try:
     epoch, ts = checkpoint.restore(run_dir, agent.init(jax.random.PRNGKey(0)))
   except checkpoint.CheckpointError as e:

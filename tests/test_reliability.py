@@ -264,3 +264,27 @@ def test_eval_slim_and_compare_refuse_bad_input_in_one_line(two_epoch_run, tmp_p
                         str(tmp_path / "cmp")]) == 2
   errors = _errors(capsys, "eval.py: error:")
   assert len(errors) == 2 and "not empty" in errors[0] and "'nope'" in errors[1]
+
+
+def test_an_exported_policy_is_small_evaluates_as_its_run_and_is_verified(two_epoch_run,
+                                                                          tmp_path, capsys):
+  import eval as evaluate
+  from evaluation import runs, tables
+  small = tmp_path / "policy"
+  assert evaluate.main(["export", str(two_epoch_run), "--out", str(small)]) == 0
+  assert (small / runs.POLICY_FILE).stat().st_size < 1_000_000
+  assert not (small / "checkpoints").exists()
+  for d in (two_epoch_run, small):
+    assert evaluate.main([str(d), "--episodes", "4", "--record-steps", "0", "--chunk", "4",
+                          "--backend", "native", "--out", str(tmp_path / d.name / "eval")]) == 0
+  a = tables.read_parquet(tmp_path / two_epoch_run.name / "eval" / "episodes.parquet")
+  b = tables.read_parquet(tmp_path / small.name / "eval" / "episodes.parquet")
+  for k in a:
+    np.testing.assert_array_equal(a[k], b[k])
+  blob = bytearray((small / runs.POLICY_FILE).read_bytes())
+  blob[len(blob) // 2] ^= 0xFF
+  (small / runs.POLICY_FILE).write_bytes(bytes(blob))
+  capsys.readouterr()
+  assert evaluate.main([str(small), "--episodes", "4", "--backend", "native"]) == 2
+  errors = _errors(capsys, "eval.py: error:")
+  assert len(errors) == 1 and "damaged" in errors[0]
