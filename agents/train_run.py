@@ -245,6 +245,30 @@ def run_several(args: TrainArgs) -> int:
   return run_seeds(main, args, args.seeds, args.out or f"runs/{args.env}")
 
 
+def run_interruptible(epoch_fn, ts, poll_s: float = 0.05):
+  """(state, metrics on the host) of one epoch, run in a worker thread: Python runs signal
+  handlers in the main thread only, and not while it blocks inside XLA, so the main thread
+  waits here in short joins and a second Ctrl-C can end the process mid-epoch."""
+  import threading
+  import jax
+  out = {}
+
+  def work():
+    try:
+      new_ts, m = epoch_fn(ts)
+      out["result"] = (new_ts, jax.device_get(m))
+    except BaseException as e:  # re-raised in the main thread
+      out["error"] = e
+
+  worker = threading.Thread(target=work, daemon=True)
+  worker.start()
+  while worker.is_alive():
+    worker.join(poll_s)
+  if "error" in out:
+    raise out["error"]
+  return out["result"]
+
+
 def check_finite(m: dict, epoch: int, last_saved) -> None:
   bad = [f"{k}={m[k]}" for k in ("critic_loss", "actor_loss", "q_mean")
          if k in m and not math.isfinite(m[k])]
@@ -273,7 +297,9 @@ def run(args: TrainArgs) -> int:
   if args.env not in mjx_envs.names():
     raise UsageError(f"unknown env {args.env!r}; valid: {', '.join(mjx_envs.names())}")
   try:
-    backend = resolve_backend(args.backend)
+    # this run sizes warp's contact pool (max_envs), so auto may pick warp on one GPU
+    backend = resolve_backend(args.backend, max_envs=1,
+                              n_devices=args.devices or jax.device_count())
   except ValueError as e:
     raise UsageError(str(e)) from None
   check_counts(args)
@@ -383,8 +409,8 @@ def run(args: TrainArgs) -> int:
     last_saved = start_epoch or None
     while epoch < n_epochs and not stop["asked"]:
       t0 = time.perf_counter()
-      ts, m = epoch_fn(ts)
-      m = {k: float(v) for k, v in jax.device_get(m).items()}
+      ts, m = run_interruptible(epoch_fn, ts)
+      m = {k: float(v) for k, v in m.items()}
       epoch += 1
       check_finite(m, epoch, last_saved)
       dt = time.perf_counter() - t0

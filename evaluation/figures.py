@@ -57,7 +57,8 @@ def episode_panels(records: dict, episodes: list[tuple[int, str]], dt: float, pa
   for j, (i, title) in enumerate(episodes):
     obs = records["observation"][i]
     t = np.arange(obs.shape[0]) * dt
-    grip, box = obs[:, layout["grip_pos"]], obs[:, layout["box_pos"]]
+    # the achieved goal: the box, or the grip itself in a task without one
+    grip, box = obs[:, layout["grip_pos"]], records["box_pos"][i]
     fingers = obs[:, layout["finger_pos"]].sum(-1)
     ax = axes[0, j]
     ax.plot(t, grip[:, 2], label="gripper z")

@@ -10,6 +10,7 @@ import jax.numpy as jnp
 import numpy as np
 
 import mjx_envs
+from evaluation import behaviour
 
 
 @functools.lru_cache(maxsize=None)
@@ -35,9 +36,11 @@ def reset_with_box(env, key, box_xy):
 
 
 def goto_action(grip, target, finger=0.0, gain=1.0):
-  """Action moving the grip toward target (clipped to the 5 cm per step the env allows)."""
+  """Action moving the grip toward target (clipped to the 5 cm per step the env allows); grip,
+  target (..., 3) and finger (...) may carry a batch axis."""
   delta = np.clip(gain * (np.asarray(target) - np.asarray(grip)) / 0.05, -1, 1)
-  return np.concatenate([delta, [finger]]).astype(np.float32)
+  finger = np.broadcast_to(np.asarray(finger, delta.dtype), delta.shape[:-1])
+  return np.concatenate([delta, finger[..., None]], -1).astype(np.float32)
 
 
 def run_script(env, state, targets, finger=-1.0):
@@ -52,11 +55,12 @@ def run_script(env, state, targets, finger=-1.0):
 
 
 def box_positions(states):
-  return np.array([np.asarray(s.obs["achieved_goal"]) for s in states])
+  """(T + 1, 3), or (B, T + 1, 3) for a vmapped batch."""
+  return np.stack([np.asarray(s.obs["achieved_goal"]) for s in states], -2)
 
 
 def grip_positions(states):
-  return np.array([np.asarray(s.obs["observation"][:3]) for s in states])
+  return np.stack([np.asarray(s.obs["observation"][..., :3]) for s in states], -2)
 
 
 def run_script_fingers(env, state, plan):
@@ -71,10 +75,50 @@ def run_script_fingers(env, state, plan):
 
 
 def episode_records(states):
-  """(flags (T,) each, box positions (T + 1, 3), rewards (T,)) of a list of states."""
+  """(flags (T,) each, box positions (T + 1, 3), rewards (T,)) of a list of states; with a
+  leading batch axis B for a vmapped batch."""
   after = states[1:]
-  flags = {k: np.array([bool(s.info[k]) for s in after]) for k in after[0].info}
-  return flags, box_positions(states), np.array([float(s.reward) for s in after])
+  flags = {k: np.stack([np.asarray(s.info[k], bool) for s in after], -1) for k in after[0].info}
+  reward = np.stack([np.asarray(s.reward, np.float32) for s in after], -1)
+  return flags, box_positions(states), reward
+
+
+def reset_batch_with_box(env, keys, box_xy):
+  """reset_with_box for a vmapped batch (one key per env, the same box place)."""
+  return jax.jit(jax.vmap(lambda k: reset_with_box(env, k, box_xy)))(keys)
+
+
+def pad_plan(plan, n_steps):
+  """The plan held at its last (target, finger) up to n_steps, so that plans of different
+  lengths share one vmapped batch."""
+  return list(plan) + [plan[-1]] * (n_steps - len(plan))
+
+
+def run_plans(env, state, plans):
+  """A vmapped batch: env i follows plans[i] (all of one length). Returns the states."""
+  step = jax.jit(jax.vmap(env.step))
+  targets = np.array([[t for t, _ in p] for p in plans], np.float32)  # (B, T, 3)
+  fingers = np.array([[f for _, f in p] for p in plans], np.float32)  # (B, T)
+  states = [state]
+  for t in range(targets.shape[1]):
+    grip = np.asarray(state.obs["observation"][:, :3])
+    state = step(state, jnp.asarray(goto_action(grip, targets[:, t], fingers[:, t])))
+    states.append(state)
+  return states
+
+
+def batch_summaries(env, plans, box_xy):
+  """behaviour.episode_summary of each env of one vmapped batch, env i following plans[i]
+  (padded to the longest) from the box resting at box_xy; arrays over the batch, plus the box's
+  final x."""
+  n_steps = max(len(p) for p in plans)
+  keys = jax.random.split(jax.random.PRNGKey(0), len(plans))
+  state = reset_batch_with_box(env, keys, box_xy)
+  states = run_plans(env, state, [pad_plan(p, n_steps) for p in plans])
+  flags, box_pos, reward = episode_records(states)
+  s = jax.vmap(behaviour.episode_summary, in_axes=(0, 0, 0, None))(
+      flags, box_pos, reward, env.scene.box_rest_z)
+  return {**{k: np.asarray(v) for k, v in s.items()}, "box_final_x": box_pos[:, -1, 0]}
 
 
 # Scripted episodes of the wall scene, box at x = 0.10: (grip target, finger action) per step.
@@ -86,11 +130,12 @@ def grab_plan(box_rest_z):
           + [((0.20, 0, 0.65), -1.0)] * 2 + [((0.20, 0, 0.65), 1.0)] * 6)
 
 
-def punch_plan(press_x=0.10):
-  """Press the soft box down with closed fingers at x = press_x and pull away: it springs over
-  the wall."""
-  return ([((press_x, 0, 0.50), -1.0)] * 4 + [((press_x, 0, 0.40), -1.0)] * 4
-          + [((press_x, 0, 0.70), -1.0)] * 14)
+def punch_plan(press_x=0.10, press_y=0.0):
+  """Press the soft box down with closed fingers at (press_x, press_y) and pull away: it
+  springs over the wall."""
+  x, y = press_x, press_y
+  return ([((x, y, 0.50), -1.0)] * 4 + [((x, y, 0.40), -1.0)] * 4
+          + [((x, y, 0.70), -1.0)] * 14)
 
 
 def push_plan(box_rest_z):

@@ -1,6 +1,6 @@
 """Goal-conditioned Fetch envs of the creativity paper, on MJX or native MuJoCo.
 
-  env = mjx_envs.make("wall")               # backend "auto": mjx on a GPU, native on a CPU
+  env = mjx_envs.make("wall")               # backend "auto": native on a CPU, mjx or warp on a GPU
   state = jax.jit(jax.vmap(env.reset))(keys)
   state = jax.jit(jax.vmap(env.step))(state, actions)
 """
@@ -20,7 +20,8 @@ def make(name: str, backend: str = "auto", native_threads: int = 0, max_envs: in
          **overrides) -> Env:
   """The env `name` with its default config updated by `overrides` (TaskConfig fields).
 
-  backend: "auto" (mjx where JAX sees a GPU, else native), "mjx", "warp" (MuJoCo Warp through
+  backend: "auto" (native on a CPU; on a GPU warp when max_envs is given and warp-lang is
+    installed, else mjx), "mjx", "warp" (MuJoCo Warp through
     MJX; needs warp-lang) or "native".
   native_threads: CPU threads of the native backend (0: all).
   max_envs: warp only: the most envs reset or stepped in one vmapped call.

@@ -43,7 +43,7 @@ class Env:
                native_threads: int = 0, max_envs: int = 0):
     self.name = name
     self.config = config
-    self.backend = resolve_backend(backend)
+    self.backend = resolve_backend(backend, max_envs)
     self.scene = build_scene(config)
     self.mj_model = self.scene.mj_model
     self.episode_length = config.episode_length

@@ -25,7 +25,8 @@ def args(out, devices, total_steps=400, resume=False):
 
 def rows(out):
   with (root / out / "metrics.csv").open() as f:
-    return [{k: float(v) for k, v in r.items() if k not in ("wall_time", "steps_per_s")}
+    # the strategy columns are empty for an env without a box
+    return [{k: float(v) for k, v in r.items() if k not in ("wall_time", "steps_per_s") and v}
             for r in csv.DictReader(f)]
 
 

@@ -3,6 +3,7 @@ isolation on the native backend (the mjx one is in tests/test_mjx.py), divergenc
 checksums, scene validation and the one-line errors of the CLIs (tiny native runs)."""
 
 import json
+from pathlib import Path
 
 import jax
 import jax.numpy as jnp
@@ -288,3 +289,31 @@ def test_an_exported_policy_is_small_evaluates_as_its_run_and_is_verified(two_ep
   assert evaluate.main([str(small), "--episodes", "4", "--backend", "native"]) == 2
   errors = _errors(capsys, "eval.py: error:")
   assert len(errors) == 1 and "damaged" in errors[0]
+
+
+def test_a_second_ctrl_c_aborts_a_running_epoch(tmp_path):
+  """The first SIGINT asks for a checkpoint after the epoch; a second one ends the process at
+  once (exit 130), even inside a long epoch."""
+  import os
+  import signal
+  import subprocess
+  import sys
+  import time
+  root = Path(__file__).resolve().parents[1]
+  cmd = [sys.executable, str(root / "train.py"), "--env", "reach", "--backend", "native",
+         "--num-envs", "2", "--num-test-envs", "2", "--n-cycles", "200", "--n-batches", "2",
+         "--batch-size", "32", "--buffer-size", "1000", "--total-steps", "100000000",
+         "--out", str(tmp_path / "run")]
+  proc = subprocess.Popen(cmd, stderr=subprocess.PIPE, text=True,
+                          env={**os.environ, "PYTHONUNBUFFERED": "1"})
+  for line in proc.stderr:  # wait for the epoch program to start
+    if "compiled the epoch program" in line:
+      break
+  time.sleep(1.0)
+  proc.send_signal(signal.SIGINT)
+  time.sleep(0.5)
+  t0 = time.perf_counter()
+  proc.send_signal(signal.SIGINT)
+  rest = proc.communicate(timeout=60)[1]
+  assert proc.returncode == 130 and "aborted" in rest
+  assert time.perf_counter() - t0 < 30  # not after the 200-cycle epoch

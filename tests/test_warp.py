@@ -1,11 +1,10 @@
 """The warp backend (MuJoCo Warp through MJX, here on its CPU device).
 
-It agrees with native MuJoCo, whose algorithms it ports, on a push, and labels the scripted
-grab as native does. On the scripted push the box path agrees but the contact flags, sampled
-once per env step, split the contact into other runs, so the label may differ. It does not
-agree on the press-and-release punch (bench/backend_agreement.py, BENCHMARKS.md): pressed down
-by the tilted fingers, the box's contacts with the table take the box's tilted face normal where
-native MuJoCo takes the table's, and the released box leaves differently.
+It agrees with native MuJoCo, whose algorithms it ports, on a push, labels the scripted grab as
+native does, and launches the pressed-and-released box as native does. The punch needs the
+scenes' `nativeccd="disable"` (fetch_table.xml): with MuJoCo Warp's convex CCD the pressed,
+tilted box's contacts with the table took the box face's normal where native MuJoCo takes the
+table's (BENCHMARKS.md, Backend agreement).
 """
 
 import jax
@@ -14,8 +13,8 @@ import pytest
 
 import mjx_envs
 from evaluation import behaviour
-from evaluation.scripted import (approach_and_push, episode_records, grab_plan, native_env,
-                                 reset_with_box, run_script_fingers)
+from evaluation.scripted import (approach_and_push, batch_summaries, episode_records, grab_plan,
+                                 native_env, punch_plan, reset_with_box, run_script_fingers)
 
 N_ENVS = 2
 N_STEPS = 14
@@ -24,6 +23,12 @@ N_STEPS = 14
 # box within 4.6 mm after the 10 cm push (the mjx backend: 2.6 mm and 14 mm).
 GRIP_TOL = 0.001
 BOX_TOL = 0.01
+# Punches of bench/backend_agreement.py: at the centre warp's convex CCD left the box on the
+# table, and 10 mm before it warp launched it 4x higher with the CCD and, with the collider
+# fixed, 2.3x lower while native's Euler integrated the unconverged solve's force (the
+# scenes' nativeccd and eulerdamp flags; BENCHMARKS.md, Backend agreement).
+PRESS_OFFSETS = (0.0, -0.010)
+PEAK_REL = 0.2
 
 
 @pytest.fixture(scope="module")
@@ -63,6 +68,18 @@ def test_scripted_grab_gets_the_native_label(warp_env):
   for k in ("strategy", "attempts", "crossed_barrier"):
     assert int(warp[k]) == int(native[k]), k
   assert abs(float(warp["box_peak_height"]) - float(native["box_peak_height"])) < 0.02
+
+
+def test_punches_launch_the_box_as_native_does(warp_env):
+  plans = [punch_plan(0.10 + dx) for dx in PRESS_OFFSETS]
+  warp, native = (batch_summaries(env, plans, (0.10, 0.0))
+                  for env in (warp_env, native_env("wall")))
+  for i, dx in enumerate(PRESS_OFFSETS):
+    assert behaviour.STRATEGIES[int(native["strategy"][i])] == "punch", dx
+    assert int(warp["strategy"][i]) == int(native["strategy"][i]), dx
+    assert bool(warp["crossed_barrier"][i]) == bool(native["crossed_barrier"][i]), dx
+    peak, ref = float(warp["box_peak_height"][i]), float(native["box_peak_height"][i])
+    assert abs(peak - ref) <= PEAK_REL * ref, (dx, peak, ref)
 
 
 def test_warp_refuses_a_batch_larger_than_its_contact_pool(warp_env):

@@ -7,7 +7,16 @@
   <compiler angle="radian" autolimits="true"/>
   <option timestep="0.0076666667" iterations="3" ls_iterations="4" integrator="Euler"
           cone="pyramidal" solver="Newton">
-    <flag warmstart="enable"/>
+    <!-- Two flags so that MuJoCo Warp steps the pressed box as native MuJoCo does (BENCHMARKS.md,
+         Backend agreement). nativeccd off: Warp collides box pairs with its port of native's
+         box-box collider (the table's normal, as native and MJX take it), not with its convex
+         CCD (the pressed, tilted box face's normal); native and MJX collide these scenes'
+         pairs with their primitive colliders either way. eulerdamp off: Euler integrates the
+         solver's acceleration in every backend; with the damping implicit, native and MJX
+         integrate the constraint force of the solve and Warp its acceleration, which differ
+         while 3 iterations leave the solve unconverged (native then launched some presses
+         metres high). No effect on implicitfast (the Fetch tasks). -->
+    <flag warmstart="enable" nativeccd="disable" eulerdamp="disable"/>
   </option>
 
   <default>

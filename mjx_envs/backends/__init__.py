@@ -17,18 +17,27 @@ import jax
 BACKENDS = ("auto", "mjx", "warp", "native")
 
 
-def resolve_backend(backend: str) -> str:
-  """'auto' is 'mjx' where JAX sees a GPU and 'native' otherwise."""
+def warp_available() -> bool:
+  import importlib.util
+  return importlib.util.find_spec("warp") is not None
+
+
+def resolve_backend(backend: str, max_envs: int = 0, n_devices: int = 1) -> str:
+  """'auto' is native MuJoCo on a CPU and, on a GPU, the fastest backend that agrees with
+  native on bench/backend_agreement.py: warp, where warp-lang is installed and the caller
+  sizes its contact pool (max_envs) on one device; else mjx."""
   if backend not in BACKENDS:
     raise ValueError(f"unknown backend {backend!r}; valid: {', '.join(BACKENDS)}")
   if backend == "auto":
-    return "mjx" if jax.default_backend() == "gpu" else "native"
+    if jax.default_backend() != "gpu":
+      return "native"
+    return "warp" if (max_envs > 0 and n_devices == 1 and warp_available()) else "mjx"
   return backend
 
 
 def make_physics(backend: str, mj_model, n_substeps: int, mocap_quat, native_threads: int = 0,
                  *, sensors_last_substep_only: bool, max_envs: int = 0):
-  backend = resolve_backend(backend)
+  backend = resolve_backend(backend, max_envs)
   if backend in ("mjx", "warp"):
     from mjx_envs.backends.mjx_backend import MjxPhysics
     return MjxPhysics(mj_model, n_substeps, mocap_quat,

@@ -2,9 +2,10 @@
 
 `mjx` is MJX's pure-JAX pipeline, which computes a fixed set of contact slots at every
 substep; `warp` runs MuJoCo Warp's CUDA kernels through MJX, a port of native MuJoCo
-that computes only the contacts it finds (its box-box contact normals can differ from native's:
-BENCHMARKS.md, Backend agreement). Warp keeps one contact pool shared by every env of a vmapped
-call, so it is sized for `max_envs` envs at construction.
+that computes only the contacts it finds (with the scenes' nativeccd="disable" it collides
+box pairs with its port of native's box-box routine: BENCHMARKS.md, Backend agreement). Warp
+keeps one contact pool shared by every env of a vmapped call, so it is sized for `max_envs`
+envs at construction.
 """
 
 from __future__ import annotations
