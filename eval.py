@@ -148,7 +148,8 @@ def evaluate(args: EvalArgs) -> int:
     raise EvalError(str(e)) from None
   from mjx_envs.backends import resolve_backend
   try:
-    backend = resolve_backend(args.backend)
+    # the sweep sizes warp's contact pool, so auto may pick warp on one GPU
+    backend = resolve_backend(args.backend, max_envs=1, n_devices=sharding.n_shards(mesh))
   except ValueError as e:
     raise EvalError(str(e)) from None
   if backend == "warp" and mesh is not None:
