@@ -11,7 +11,7 @@ from flax import struct
 from agents import her, losses, normalizer, replay
 from agents.config import AgentConfig
 from agents.training import DDPGHER
-from evaluation.scripted import native_env
+from bench.scripted import native_env
 
 T = 10
 

@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 from evaluation import behaviour, figures, tables
-from evaluation.scripted import (episode_records, grab_plan, native_env, punch_plan, push_plan,
+from bench.scripted import (episode_records, grab_plan, native_env, punch_plan, push_plan,
                                  reset_with_box, run_script_fingers)
 
 ROOT = Path(__file__).resolve().parents[1]

@@ -14,7 +14,7 @@ from agents import checkpoint, her, replay
 from agents.config import AgentConfig
 from agents.rollout import rollout
 from agents.training import DDPGHER
-from evaluation.scripted import native_env
+from bench.scripted import native_env
 from mjx_envs import reward
 
 

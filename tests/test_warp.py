@@ -13,7 +13,7 @@ import pytest
 
 import mjx_envs
 from evaluation import behaviour
-from evaluation.scripted import (approach_and_push, batch_summaries, episode_records, grab_plan,
+from bench.scripted import (approach_and_push, batch_summaries, episode_records, grab_plan,
                                  native_env, punch_plan, reset_with_box, run_script_fingers)
 
 N_ENVS = 2

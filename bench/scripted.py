@@ -23,16 +23,19 @@ def _jitted(env):
   return jax.jit(env.reset), jax.jit(env.step)
 
 
+def _reset_with_box(env, key, box_xy):
+  goal = env.reset(key).obs["desired_goal"]
+  return env.reset_to(jnp.asarray(box_xy, jnp.float32), goal)
+
+
+@functools.lru_cache(maxsize=None)
+def _jitted_reset_with_box(env):
+  return jax.jit(lambda key, box_xy: _reset_with_box(env, key, box_xy))
+
+
 def reset_with_box(env, key, box_xy):
-  """Reset, then put the box at box_xy (resting) by rebuilding the physics state."""
-  reset, _ = _jitted(env)
-  state = reset(key)
-  adr = env.scene.box_qpos_adr
-  qpos = jnp.asarray(env.scene.init_qpos, jnp.float32).at[adr:adr + 7].set(
-      jnp.array([box_xy[0], box_xy[1], env.scene.box_rest_z, 1, 0, 0, 0], jnp.float32))
-  data = env.physics.reset(qpos, jnp.asarray(env.scene.init_grip_pos, jnp.float32),
-                           jnp.zeros(env.mj_model.nu, jnp.float32))
-  return env._state(data, state.obs["desired_goal"], state.steps)
+  """An episode of `key`'s target with the box resting at box_xy."""
+  return _jitted_reset_with_box(env)(key, jnp.asarray(box_xy, jnp.float32))
 
 
 def goto_action(grip, target, finger=0.0, gain=1.0):
@@ -85,7 +88,7 @@ def episode_records(states):
 
 def reset_batch_with_box(env, keys, box_xy):
   """reset_with_box for a vmapped batch (one key per env, the same box place)."""
-  return jax.jit(jax.vmap(lambda k: reset_with_box(env, k, box_xy)))(keys)
+  return jax.jit(jax.vmap(lambda k: _reset_with_box(env, k, box_xy)))(keys)
 
 
 def pad_plan(plan, n_steps):
