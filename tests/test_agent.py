@@ -1,6 +1,5 @@
 """DDPG + HER pieces: relabelling, replay, normalizer, targets, learning, and train.py."""
 
-import csv
 
 import jax
 import jax.numpy as jnp
@@ -12,6 +11,7 @@ from agents import her, losses, normalizer, replay
 from agents.config import AgentConfig
 from agents.training import DDPGHER
 from bench.scripted import native_env
+from tiny_runs import metric_rows, tiny_args
 
 T = 10
 
@@ -155,21 +155,7 @@ def test_agent_rejects_bad_sizes():
 
 # train.py end to end ---------------------------------------------------------------------------
 
-def _tiny_args(out, **kw):
-  import train
-  base = dict(env="reach", backend="native", num_envs=2, total_steps=200, n_cycles=1,
-              n_batches=2, batch_size=32, buffer_size=1000, num_test_envs=2, out=str(out),
-              checkpoint_every=1, seed=3)
-  base.update(kw)
-  return train.TrainArgs(**base)
-
-
-def _rows(run_dir):
-  with (run_dir / "metrics.csv").open() as f:
-    rows = list(csv.DictReader(f))
-  for r in rows:
-    r.pop("wall_time"), r.pop("steps_per_s")
-  return rows
+_tiny_args, _rows = tiny_args, metric_rows
 
 
 def test_train_writes_a_run_and_resume_equals_an_uninterrupted_run(tmp_path):

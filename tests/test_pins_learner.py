@@ -7,7 +7,6 @@ and step t, the achieved goal and the action likewise. A sampled or stored value
 carries the index it claims or it does not; no expected value below was copied from a run.
 """
 
-import csv
 import functools
 import inspect
 import json
@@ -23,6 +22,7 @@ from agents.config import AgentConfig
 from agents.rollout import rollout
 from agents.training import DDPGHER
 from mjx_envs.reward import sparse_reward
+from tiny_runs import metric_rows, tiny_args
 
 
 def _leaves(tree):
@@ -404,21 +404,11 @@ def test_checkpoint_round_trip_keeps_every_field(frozen_cycles, tmp_path):
 
 # train.py: --resume over several cycles per epoch, --init-from ---------------------------------
 
-def _tiny_args(out, **kw):
-  import train
-  base = dict(env="reach", backend="native", num_envs=2, total_steps=300, n_cycles=3,
-              n_batches=2, batch_size=32, buffer_size=1000, num_test_envs=3, out=str(out),
-              checkpoint_every=1, seed=3)
-  base.update(kw)
-  return train.TrainArgs(**base)
+def _tiny_args(out, **kw):  # three cycles per epoch
+  return tiny_args(out, **{"total_steps": 300, "n_cycles": 3, "num_test_envs": 3, **kw})
 
 
-def _rows(run_dir):
-  with (run_dir / "metrics.csv").open() as f:
-    rows = list(csv.DictReader(f))
-  for r in rows:
-    r.pop("wall_time"), r.pop("steps_per_s")
-  return rows
+_rows = metric_rows
 
 
 def _restore(run_dir, epoch=None):

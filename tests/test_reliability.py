@@ -16,15 +16,10 @@ from agents.rollout import rollout
 from agents.training import DDPGHER
 from bench.scripted import native_env
 from mjx_envs import reward
+from tiny_runs import tiny_args
 
 
-def _tiny(out, **kw):
-  import train
-  base = dict(env="reach", backend="native", num_envs=2, total_steps=200, n_cycles=1,
-              n_batches=2, batch_size=32, buffer_size=1000, num_test_envs=2, out=str(out),
-              checkpoint_every=1, seed=3)
-  base.update(kw)
-  return train.TrainArgs(**base)
+_tiny = tiny_args
 
 
 def _errors(capsys, prefix):
