@@ -68,3 +68,14 @@ def test_compile_epoch_compiles_both_forms_of_the_epoch(capsys):
       out["in_cycles"]["total_s"] / out["after_cycles"]["total_s"], abs=0.01)
   with pytest.raises(SystemExit, match="unknown form"):
     compile_epoch.main(compile_epoch.Args(env="reach", backend="native", forms=("both",)))
+
+
+def test_brax_ppo_bench_measures_final_step_success_at_each_evaluation():
+  import brax_ppo
+  result = brax_ppo.main(brax_ppo.Args(env="reach", backend="native", steps=2000, num_envs=8,
+                                       num_evals=2, test_episodes=4))
+  assert result["backend"] == "native" and result["env_steps_per_s"] > 0
+  steps = [p["env_steps"] for p in result["curve"]]
+  assert steps[0] == 0 and steps[-1] >= 2000 and steps == sorted(steps)
+  # success is a share of 4 episodes
+  assert all(p["success"] in (0.0, 0.25, 0.5, 0.75, 1.0) for p in result["curve"])

@@ -1,4 +1,4 @@
-"""Pins on the env's outputs and the evaluation's reading of them (issue 20): the observation
+"""Pins on the env's outputs and the evaluation's reading of them: the observation
 layout by name, is_success and done, behaviour labels of synthetic flag sequences, the sweep's
 columns and the summary table's names.
 

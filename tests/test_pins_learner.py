@@ -1,4 +1,4 @@
-"""Pins on the learner's data paths (issue 20): HER alignment, the replay ring, the rollout's
+"""Pins on the learner's data paths: HER alignment, the replay ring, the rollout's
 episode layout, the polyak mix and its cadence, the normaliser's wiring, checkpoints, and
 train.py's --init-from and --resume.
 
