@@ -17,11 +17,11 @@ from pathlib import Path
 
 
 # Defaults per backend (the AgentConfig fields that differ between them).
+GPU_DEFAULTS = dict(num_envs=8192, n_cycles=10, n_batches=200, batch_size=8192,
+                    buffer_size=10_000_000, target_update_every=10)
 BACKEND_DEFAULTS = {
-    "mjx": dict(num_envs=8192, n_cycles=10, n_batches=200, batch_size=8192,
-                buffer_size=10_000_000, target_update_every=10),
-    "warp": dict(num_envs=8192, n_cycles=10, n_batches=200, batch_size=8192,
-                 buffer_size=10_000_000, target_update_every=10),
+    "mjx": GPU_DEFAULTS,
+    "warp": GPU_DEFAULTS,  # the same learner: only the physics differs
     "native": dict(num_envs=64, n_cycles=10, n_batches=32, batch_size=256,
                    buffer_size=1_000_000, target_update_every=0),
 }
