@@ -162,7 +162,6 @@ def evaluate(args: EvalArgs) -> int:
   (out / "figures").mkdir(parents=True, exist_ok=True)
   write_settings(out / "eval_settings.json", run_dir, env, epoch, args, env_steps)
   record = min(args.record_steps, args.episodes)
-  # targets from the region the run ended with (it moves or grows in the ancillary runs)
   print(f"eval {env.name} (epoch {epoch}) on {env.backend}: {args.episodes:,} episodes in "
         f"chunks of {min(chunk, args.episodes)} -> {out}", file=sys.stderr)
   timing = {}
@@ -172,6 +171,7 @@ def evaluate(args: EvalArgs) -> int:
     print(f"\r  {done:,}/{total:,} episodes  {rate:,.0f} episodes/s  "
           f"ETA {(total - done) / max(rate, 1e-9):.0f} s", end="", file=sys.stderr)
 
+  # targets from the region the run ended with (it moves or grows in the ancillary runs)
   cols, records = sweep.sweep(env, policy, args.episodes, chunk,
                               jax.random.PRNGKey(args.seed), record, progress, mesh, timing,
                               env_progress=float(env_steps))

@@ -11,9 +11,8 @@ from agents.config import AgentConfig
 from agents.policy import Policy
 from agents.replay import Episodes
 from evaluation.behaviour import STRATEGIES, episode_summary
-
 # the per-step flags evaluation.behaviour reads to label an episode: all the env has
-from mjx_envs.readout import INFO_KEYS as BEHAVIOUR_FLAGS  # noqa: E402
+from mjx_envs.readout import INFO_KEYS as BEHAVIOUR_FLAGS
 
 
 def strategy_metrics(stats: RolloutStats) -> dict:

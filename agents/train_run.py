@@ -38,8 +38,8 @@ class TrainArgs:
   env: str = "wall"
   """Env name (see mjx_envs.names())."""
   backend: str = "auto"
-  """Physics backend: auto (mjx on a GPU, native on a CPU), mjx, warp (MuJoCo Warp through MJX,
-  one GPU; needs warp-lang) or native."""
+  """Physics backend: auto (native on a CPU; warp on one GPU, mjx on several or without
+  warp-lang), mjx, warp (MuJoCo Warp through MJX, one GPU) or native."""
   preset: str = "default"
   """Settings left unset come from: default (the backend's defaults, README) or paper (the
   published baselines HER setup: 38 envs, 50 x 40 gradient steps per epoch, batch 19 x 256)."""
@@ -208,18 +208,21 @@ def load_init_source(src_dir: Path, agent, env):
         f", goal {src_env.goal_size}); {env.name} needs observation {env.observation_size}, goal "
         f"{env.goal_size}")
   src_agent = DDPGHER(src_env, AgentConfig.from_dict(src_cfg))
-  try:
-    _, src = checkpoint.restore(src_dir, src_agent.init(jax.random.PRNGKey(0)))
-  except checkpoint.CheckpointError as e:
-    raise UsageError(f"--init-from: {e}") from None
-  ours = jax.eval_shape(agent._init, jax.random.PRNGKey(0))  # shapes only, nothing allocated
-  shapes = lambda ts: jax.tree.map(lambda x: x.shape, (ts.actor_params, ts.critic_params))
-  if jax.tree.structure(shapes(src)) != jax.tree.structure(shapes(ours)) or \
-      jax.tree.leaves(shapes(src)) != jax.tree.leaves(shapes(ours)):
+  # compared by shape before anything is restored (nothing allocated for either)
+  def net_shapes(a):
+    ts = jax.eval_shape(a._init, jax.random.PRNGKey(0))
+    return jax.tree.map(lambda x: x.shape, (ts.actor_params, ts.critic_params))
+  theirs, ours = net_shapes(src_agent), net_shapes(agent)
+  if jax.tree.structure(theirs) != jax.tree.structure(ours) or \
+      jax.tree.leaves(theirs) != jax.tree.leaves(ours):
     raise UsageError(
         f"--init-from: the networks of {src_dir} (hidden {src_agent.cfg.hidden}, critic layer "
         f"norm {src_agent.cfg.critic_layer_norm}) do not fit this run's (hidden "
         f"{agent.cfg.hidden}, critic layer norm {agent.cfg.critic_layer_norm})")
+  try:
+    _, src = checkpoint.restore(src_dir, src_agent.init(jax.random.PRNGKey(0)))
+  except checkpoint.CheckpointError as e:
+    raise UsageError(f"--init-from: {e}") from None
   return src
 
 
@@ -396,11 +399,10 @@ def run(args: TrainArgs) -> int:
     # the run directory's record starts once the run has started cleanly
     run_dir.mkdir(parents=True, exist_ok=True)
     if start_fresh:
-      (run_dir / "config.json").write_text(json.dumps(cfg, indent=1))
       log.start()
     else:
       elapsed0 = log.truncate(start_epoch)
-      (run_dir / "config.json").write_text(json.dumps(cfg, indent=1))  # resume's changes
+    (run_dir / "config.json").write_text(json.dumps(cfg, indent=1))  # with a resume's changes
     mgr = checkpoint.manager(run_dir)
     with (run_dir / "compile_times.csv").open("a") as f:
       f.write(f"{start_epoch},{compile_s:.2f}\n")

@@ -47,14 +47,9 @@ def goto_action(grip, target, finger=0.0, gain=1.0):
 
 
 def run_script(env, state, targets, finger=-1.0):
-  """Step toward each target of the list in turn (one env step each); returns the states."""
-  _, step = _jitted(env)
-  states = [state]
-  for target in targets:
-    grip = np.asarray(state.obs["observation"][:3])
-    state = step(state, jnp.asarray(goto_action(grip, target, finger)))
-    states.append(state)
-  return states
+  """Step toward each target of the list in turn (one env step each), the fingers driven by
+  the one action `finger`; returns the states."""
+  return run_script_fingers(env, state, [(target, finger) for target in targets])
 
 
 def box_positions(states):

@@ -94,7 +94,7 @@ def load_policy(run_dir: Path, backend: str, mesh=None, max_envs: int = 0, env_s
   like = {"actor_params": ts.actor_params, "norm_o": ts.norm_o, "norm_g": ts.norm_g,
           "epoch": 0, "env_steps": 0}
   try:
-    saved = serialization.from_bytes(jax.tree.map(lambda x: x, like), blob)
+    saved = serialization.from_bytes(like, blob)
   except Exception as e:  # msgpack reports a wrong shape or structure in many forms
     raise RunError(f"{path} does not fit a {cfg['env']} policy ({type(e).__name__})") from None
   shapes = lambda tree: [getattr(x, "shape", None) for x in jax.tree.leaves(tree)]

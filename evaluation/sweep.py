@@ -10,8 +10,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from evaluation.behaviour import episode_summary
-
-from mjx_envs.readout import INFO_KEYS as FLAG_NAMES  # noqa: E402  the env's per-step flags
+from mjx_envs.readout import INFO_KEYS as FLAG_NAMES  # the env's per-step flags
 
 
 def make_chunk_fn(env, chunk: int, record: bool = False, constrain=lambda x: x,

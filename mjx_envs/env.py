@@ -148,7 +148,7 @@ class Env:
 
   def _state(self, data, goal, steps, prior_fault=False, fault_step=-1) -> State:
     """The State of physics `data`. A physics fault (the backend's, or a non-finite
-    observation or reward, or `prior_fault`) zeroes the observation and achieved goal, gives
+    observation or achieved goal, or `prior_fault`) zeroes the observation and achieved goal, gives
     reward -1 and clears every flag but physics_fault: a blown-up env is never a success."""
     cfg = self.config
     r = readout.read(self.physics.sensordata(data), self.scene)
