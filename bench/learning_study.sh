@@ -6,6 +6,9 @@
 # Env: RUNS (run directories, default /tmp/runs), EVAL_EPISODES (sweep on EVAL_BACKEND, default
 # warp; 0: none), NATIVE_EPISODES (a second sweep on native MuJoCo; 0: none), SERIAL=1 trains
 # the settings one after the other (for wall-clock figures) instead of side by side.
+# TRAIN_TIMEOUT=S interrupts (Ctrl-C: it checkpoints) a training still running after S seconds
+# (default 0: none). EXPORT=1 adds each final policy (eval.py export, < 1 MB) to the archive,
+# for sweeps elsewhere.
 set -uo pipefail
 out="${OUT:-bench_out}"
 runs="${RUNS:-/tmp/runs}"
@@ -16,7 +19,8 @@ nvidia-smi --query-gpu=name,memory.total --format=csv,noheader > "$study/gpu.txt
 train() {  # NAME ARGS...: one run, its log ending with the whole command's seconds
   local name=$1; shift
   local t0; t0=$(date +%s)
-  python3 train.py --out "$runs/$name" "$@" > "$study/$name.log" 2>&1
+  timeout -s INT -k 60 "${TRAIN_TIMEOUT:-0}" python3 train.py --out "$runs/$name" "$@" \
+    > "$study/$name.log" 2>&1
   echo "whole command $(( $(date +%s) - t0 )) s" >> "$study/$name.log"
 }
 names=()
@@ -30,6 +34,9 @@ wait
 for name in "${names[@]}"; do
   cp "$runs/$name/metrics.csv" "$study/${name}_metrics.csv" 2>/dev/null
   cp "$runs/$name/config.json" "$study/${name}_config.json" 2>/dev/null
+  if [[ "${EXPORT:-0}" == 1 ]]; then
+    python3 eval.py export "$runs/$name" --out "$study/${name}_policy" > /dev/null 2>&1
+  fi
   for sweep in "${EVAL_BACKEND:-warp}:${EVAL_EPISODES:-0}" "native:${NATIVE_EPISODES:-0}"; do
     backend=${sweep%%:*}; episodes=${sweep##*:}
     [[ "$episodes" == 0 ]] && continue
@@ -37,5 +44,16 @@ for name in "${names[@]}"; do
       --out "$runs/$name/eval_$backend" > "$study/${name}_eval_$backend.log" 2>&1
     cp "$runs/$name/eval_$backend/summary.csv" "$study/${name}_summary_$backend.csv" 2>/dev/null
   done
+done
+for name in "${names[@]}"; do  # the last epochs of each run, for a first look
+  echo "== $name: $(grep -h 'whole command' "$study/$name.log")"
+  python3 - "$study/${name}_metrics.csv" <<'PY'
+import csv, sys
+rows = list(csv.DictReader(open(sys.argv[1])))
+for r in rows[-3:]:
+  print(" ".join(f"{k} {float(r[k]):.3g}" for k in
+                 ("env_steps", "wall_time", "test_success", "share_punch", "share_grab", "physics_faults")
+                 if k in r))
+PY
 done
 tar czf "$out/study.tgz" -C "$out" study
