@@ -9,9 +9,7 @@ from __future__ import annotations
 
 import sys
 
-import tyro
-
-from agents.train_run import TrainArgs, main  # noqa: F401  (TrainArgs: the CLI's arguments)
+from agents.train_run import TrainArgs, main, parse_args  # noqa: F401  (TrainArgs: the arguments)
 
 if __name__ == "__main__":
-  sys.exit(main(tyro.cli(TrainArgs)))
+  sys.exit(main(parse_args(sys.argv[1:])))

@@ -1,4 +1,5 @@
-"""Settings of the DDPG + HER agent (baselines' defaults unless noted)."""
+"""Settings of the DDPG + HER agent (baselines' defaults unless noted), and the presets the
+CLIs start from: one per backend and the published setup."""
 
 from __future__ import annotations
 
@@ -9,9 +10,9 @@ import dataclasses
 class AgentConfig:
   num_envs: int = 64
   """Episodes collected in parallel per cycle."""
-  num_test_envs: int = 64
+  num_test_envs: int | None = None
   """Deterministic test episodes per epoch: a share of each cycle's rollout, rounded up to a
-  whole number per cycle and device (0: none)."""
+  whole number per cycle and device (0: none; None: min(num_envs, 1000))."""
   n_cycles: int = 10
   """Cycles (collect, store, update) per epoch."""
   n_batches: int = 40
@@ -27,7 +28,9 @@ class AgentConfig:
   gamma: float | None = None
   """Discount; None means 1 - 1/T."""
   actor_lr: float = 1e-3
+  """Adam learning rate of the actor."""
   critic_lr: float = 1e-3
+  """Adam learning rate of the critic."""
   polyak: float = 0.95
   """target <- polyak * target + (1 - polyak) * main."""
   target_update_every: int = 0
@@ -37,9 +40,11 @@ class AgentConfig:
   action_l2: float = 1.0
   """Penalty on (pi / max_u)^2 in the actor loss."""
   hidden: tuple[int, ...] = (256, 256, 256)
+  """Hidden layer widths of the actor and the critic."""
   critic_layer_norm: bool = False
   """Layer norm in the critic's hidden layers (not in baselines)."""
   max_u: float = 1.0
+  """Largest action component."""
   random_eps: float = 0.3
   """Probability of a uniform random action during collection."""
   noise_eps: float = 0.2
@@ -47,13 +52,17 @@ class AgentConfig:
   noise_eps_range: tuple[float, float] | None = None
   """If set, each env draws its own noise std uniformly from this range every cycle."""
   norm_clip: float = 5.0
+  """Normalised observations and goals are clipped to [-norm_clip, norm_clip]."""
   norm_eps: float = 0.01
+  """Smallest standard deviation of the normalisers."""
 
   def __post_init__(self):
     for name in ("num_envs", "n_cycles", "n_batches", "batch_size", "buffer_size"):
       if getattr(self, name) < 1:
         raise ValueError(f"{name} must be at least 1, got {getattr(self, name)}")
-    for name in ("num_test_envs", "replay_k", "target_update_every", "action_l2", "noise_eps",
+    if self.num_test_envs is not None and self.num_test_envs < 0:
+      raise ValueError(f"num_test_envs must be >= 0, got {self.num_test_envs}")
+    for name in ("replay_k", "target_update_every", "action_l2", "noise_eps",
                  "norm_eps"):
       if getattr(self, name) < 0:
         raise ValueError(f"{name} must be >= 0, got {getattr(self, name)}")
@@ -72,6 +81,11 @@ class AgentConfig:
     if not self.hidden or min(self.hidden) < 1:
       raise ValueError(f"hidden must be one or more layer widths >= 1, got {self.hidden}")
 
+  @property
+  def test_envs(self) -> int:
+    """Deterministic test episodes per epoch (num_test_envs resolved)."""
+    return min(self.num_envs, 1000) if self.num_test_envs is None else self.num_test_envs
+
   def discount(self, episode_length: int) -> float:
     return 1.0 - 1.0 / episode_length if self.gamma is None else self.gamma
 
@@ -84,3 +98,28 @@ class AgentConfig:
 
   def replace(self, **kw) -> "AgentConfig":
     return dataclasses.replace(self, **kw)
+
+
+# The presets. The GPU backends (mjx, warp) share one learner: only the physics differs.
+GPU_DEFAULTS = AgentConfig(num_envs=8192, n_cycles=10, n_batches=200, batch_size=8192,
+                           buffer_size=10_000_000, target_update_every=10)
+NATIVE_DEFAULTS = AgentConfig(num_envs=64, n_cycles=10, n_batches=32, batch_size=256,
+                              buffer_size=1_000_000, target_update_every=0)
+BACKEND_DEFAULTS = {"mjx": GPU_DEFAULTS, "warp": GPU_DEFAULTS, "native": NATIVE_DEFAULTS}
+# The published HER setup (baselines): 19 MPI workers x 2 envs, 50 cycles of 40 gradient steps
+# per epoch, each on 256 transitions per worker with the gradients averaged (one batch of
+# 19 x 256), a 1M-transition buffer per worker, targets updated once per cycle.
+PAPER_PRESET = AgentConfig(num_envs=38, n_cycles=50, n_batches=40, batch_size=19 * 256,
+                           buffer_size=19_000_000, target_update_every=0)
+PRESETS = ("default", "paper")
+
+
+def preset(name: str, backend: str) -> AgentConfig:
+  """The settings a run starts from: `paper`, or `default` (the backend's)."""
+  if name not in PRESETS:
+    raise ValueError(f"unknown preset {name!r}; valid: {', '.join(PRESETS)}")
+  if name == "paper":
+    return PAPER_PRESET
+  if backend not in BACKEND_DEFAULTS:
+    raise ValueError(f"unknown backend {backend!r}; valid: {', '.join(BACKEND_DEFAULTS)}")
+  return BACKEND_DEFAULTS[backend]

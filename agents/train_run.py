@@ -16,21 +16,11 @@ import time
 from pathlib import Path
 
 
-# Defaults per backend (the AgentConfig fields that differ between them).
-GPU_DEFAULTS = dict(num_envs=8192, n_cycles=10, n_batches=200, batch_size=8192,
-                    buffer_size=10_000_000, target_update_every=10)
-BACKEND_DEFAULTS = {
-    "mjx": GPU_DEFAULTS,
-    "warp": GPU_DEFAULTS,  # the same learner: only the physics differs
-    "native": dict(num_envs=64, n_cycles=10, n_batches=32, batch_size=256,
-                   buffer_size=1_000_000, target_update_every=0),
-}
-# The published HER setup (baselines): 19 MPI workers x 2 envs, 50 cycles of 40 gradient steps
-# per epoch, each on 256 transitions per worker with the gradients averaged (one batch of
-# 19 x 256), a 1M-transition buffer per worker, targets updated once per cycle.
-PAPER_PRESET = dict(num_envs=38, n_cycles=50, n_batches=40, batch_size=19 * 256,
-                    buffer_size=19_000_000, target_update_every=0)
-PRESETS = ("default", "paper")
+from typing import Annotated
+
+import tyro
+
+from agents.config import PRESETS, AgentConfig, preset as preset_settings
 
 
 @dataclasses.dataclass
@@ -46,9 +36,6 @@ class TrainArgs:
   env_set: tuple[str, ...] = ()
   """Env config overrides KEY=VALUE (mjx_envs.config.TaskConfig fields), e.g.
   --env-set box_solref="(0.02,0.25)" n_substeps=6; saved with the run, used by eval.py."""
-  num_envs: int | None = None
-  """Episodes collected in parallel per cycle (default per backend: mjx and warp 8192,
-  native 64)."""
   total_steps: int = 100_000_000
   """Exploration env steps to train for (rounded up to whole epochs)."""
   seed: int = 0
@@ -56,42 +43,6 @@ class TrainArgs:
   seeds: tuple[int, ...] = ()
   """Train these seeds side by side instead (one process each, sharing the device), into
   OUT-sSEED (OUT default runs/ENV); --resume resumes each."""
-  batch_size: int | None = None
-  """Transitions per gradient step (default: mjx 8192, native 256)."""
-  n_batches: int | None = None
-  """Gradient steps per cycle (default: mjx 200, native 32)."""
-  n_cycles: int | None = None
-  """Cycles per epoch (default 10)."""
-  buffer_size: int | None = None
-  """Replay capacity in transitions (default: mjx 10M, native 1M)."""
-  replay_k: int = 4
-  """HER ratio k: a fraction 1 - 1/(1+k) of samples is relabelled."""
-  replay_strategy: str = "future"
-  """HER strategy: future | final | none."""
-  gamma: float | None = None
-  """Discount (default 1 - 1/T)."""
-  actor_lr: float = 1e-3
-  """Adam learning rate of the actor."""
-  critic_lr: float = 1e-3
-  """Adam learning rate of the critic."""
-  noise_eps: float = 0.2
-  """Std of the Gaussian exploration noise."""
-  noise_eps_range: tuple[float, float] | None = None
-  """Per-env noise std drawn from this range each cycle (overrides noise_eps)."""
-  target_update_every: int | None = None
-  """Target-network update every N gradient steps, 0 for once per cycle (default: mjx 10,
-  native 0)."""
-  random_eps: float = 0.3
-  """Probability of a uniform random action."""
-  polyak: float = 0.95
-  """Target networks: target <- polyak * target + (1 - polyak) * online."""
-  hidden: tuple[int, ...] = (256, 256, 256)
-  """Hidden layer widths of the actor and the critic."""
-  critic_layer_norm: bool = False
-  """Layer norm in the critic's hidden layers."""
-  num_test_envs: int | None = None
-  """Deterministic test episodes per epoch, spread over its cycles (rounded up to a whole
-  number per cycle and device; default: min(num_envs, 1000))."""
   out: str | None = None
   """Run directory (default runs/ENV-sSEED)."""
   resume: bool = False
@@ -115,6 +66,11 @@ class TrainArgs:
   """With --distributed: number of processes (default: detected)."""
   process_id: int | None = None
   """With --distributed: this process's index (default: detected)."""
+  agent: Annotated[AgentConfig | None, tyro.conf.OmitArgPrefixes,
+                   tyro.conf.AvoidSubcommands] = None
+  """The learner's settings; None: those of --preset (the backend's defaults, README) for a new
+  run, the run's own for --resume. The CLI shows and starts from the same, and the flags given
+  replace single fields."""
 
 
 class UsageError(Exception):
@@ -133,30 +89,72 @@ RESUME_MAY_CHANGE = ("total_steps", "checkpoint_every", "time_limit_s", "native_
 INVOCATION_ONLY = ("out", "resume", "init_from", "seeds")
 
 
+def agent_settings(agent: AgentConfig) -> dict:
+  """An AgentConfig as config.json holds it (test envs resolved)."""
+  return {**dataclasses.asdict(agent), "num_test_envs": agent.test_envs}
+
+
 def resolve(args: TrainArgs, backend: str) -> dict:
-  """The settings actually used: explicit arguments, else the backend's defaults."""
-  cfg = {k: v for k, v in dataclasses.asdict(args).items()}
-  if args.preset not in PRESETS:
-    raise UsageError(f"unknown --preset {args.preset!r}; valid: {', '.join(PRESETS)}")
-  preset = PAPER_PRESET if args.preset == "paper" else BACKEND_DEFAULTS[backend]
-  for k, v in preset.items():
-    if cfg[k] is None:
-      cfg[k] = v
-  if cfg["num_test_envs"] is None:
-    cfg["num_test_envs"] = min(cfg["num_envs"], 1000)
-  cfg["backend"] = backend
-  return cfg
+  """The settings of a new run as config.json holds them: flat, the agent's from --preset
+  where args.agent is None."""
+  try:
+    agent = args.agent or preset_settings(args.preset, backend)
+  except ValueError as e:
+    raise UsageError(f"--preset: {e}") from None
+  cfg = {k: v for k, v in dataclasses.asdict(args).items() if k != "agent"}
+  return {**cfg, **agent_settings(agent), "backend": backend}
+
+
+def cli_defaults(argv: list[str]) -> TrainArgs:
+  """The defaults the CLI parses argv against: the agent settings of --preset for the backend
+  this machine resolves --backend to or, with --resume, the run's saved ones."""
+  import jax
+  from mjx_envs.backends import resolve_backend
+  first = tyro.cli(TrainArgs, args=[a for a in argv if a not in ("-h", "--help")],
+                   default=TrainArgs(agent=AgentConfig()))
+  saved = Path(first.out or f"runs/{first.env}-s{first.seed}") / "config.json"
+  if first.resume and saved.exists():
+    try:
+      return TrainArgs(agent=AgentConfig.from_dict(json.loads(saved.read_text())))
+    except (ValueError, TypeError):
+      return TrainArgs(agent=AgentConfig())  # run() reports the unreadable config
+  if first.distributed:  # before anything asks JAX for its devices
+    init_distributed(first)
+  try:
+    backend = resolve_backend(first.backend, max_envs=1,
+                              n_devices=first.devices or jax.device_count())
+    return TrainArgs(agent=preset_settings(first.preset, backend))
+  except ValueError:
+    return TrainArgs(agent=AgentConfig())  # run() reports the bad --backend or --preset
+
+
+def parse_args(argv: list[str]) -> TrainArgs:
+  """train.py's arguments: flags over cli_defaults(argv)."""
+  try:
+    return tyro.cli(TrainArgs, args=argv, default=cli_defaults(argv))
+  except ValueError as e:  # AgentConfig refused a value
+    print(f"train.py: error: {as_flags(str(e))}", file=sys.stderr)
+    sys.exit(2)
+
+
+def init_distributed(args: TrainArgs) -> None:
+  import jax
+  if not jax.distributed.is_initialized():
+    jax.distributed.initialize(coordinator_address=args.coordinator,
+                               num_processes=args.num_processes, process_id=args.process_id)
 
 
 def as_flags(message: str) -> str:
   """A config error with its field names written as this CLI's flags (num_envs -> --num-envs)."""
-  for f in dataclasses.fields(TrainArgs):
+  for f in dataclasses.fields(TrainArgs) + dataclasses.fields(AgentConfig):
     message = re.sub(rf"(?<![-\w]){f.name}(?!\w)", "--" + f.name.replace("_", "-"), message)
   return message
 
 
 def check_counts(args: TrainArgs) -> None:
-  """Refuse counts the loop cannot run with, naming the flag."""
+  """Refuse counts the loop cannot run with, naming the flag (and an unknown preset)."""
+  if args.preset not in PRESETS:
+    raise UsageError(f"unknown --preset {args.preset!r}; valid: {', '.join(PRESETS)}")
   for name in ("total_steps", "checkpoint_every"):
     if getattr(args, name) < 1:
       raise UsageError(f"--{name.replace('_', '-')} must be at least 1, got {getattr(args, name)}")
@@ -169,10 +167,14 @@ def resume_settings(args: TrainArgs, saved: dict) -> dict:
   defaults = TrainArgs()
   as_saved = lambda v: list(v) if isinstance(v, tuple) else v
   changed, refused = {}, []
-  for f in dataclasses.fields(TrainArgs):
-    k = f.name
-    given = getattr(args, k)
-    if k in INVOCATION_ONLY or given == getattr(defaults, k) or k not in saved:
+  # run-level settings count as given where they differ from the defaults; the agent's, all
+  # of them where args.agent is set (the CLI starts it from the run's own)
+  given_settings = [(f.name, getattr(args, f.name)) for f in dataclasses.fields(TrainArgs)
+                    if f.name != "agent" and getattr(args, f.name) != getattr(defaults, f.name)]
+  if args.agent is not None:
+    given_settings += list(agent_settings(args.agent).items())
+  for k, given in given_settings:
+    if k in INVOCATION_ONLY or k not in saved:
       continue
     if as_saved(given) == as_saved(saved[k]):
       continue
@@ -287,8 +289,7 @@ def check_finite(m: dict, epoch: int, last_saved) -> None:
 def run(args: TrainArgs) -> int:
   import jax
   if args.distributed:
-    jax.distributed.initialize(coordinator_address=args.coordinator,
-                               num_processes=args.num_processes, process_id=args.process_id)
+    init_distributed(args)
   import mjx_envs
   from mjx_envs.backends import resolve_backend
   from mjx_envs.config import parse_overrides

@@ -49,11 +49,9 @@ class DDPGHER:
       if getattr(cfg, name) % shards:
         raise ValueError(f"{name}={getattr(cfg, name)} is not a multiple of the {shards} "
                          "devices")
-    if cfg.num_test_envs < 0:
-      raise ValueError(f"num_test_envs must be >= 0, got {cfg.num_test_envs}")
     # The test episodes ride along in every cycle's rollout (one copy of the env step in the
     # epoch program instead of two): a whole number per cycle and per device.
-    per_cycle = math.ceil(cfg.num_test_envs / cfg.n_cycles)
+    per_cycle = math.ceil(cfg.test_envs / cfg.n_cycles)
     self.test_envs_per_cycle = math.ceil(per_cycle / shards) * shards
     # whole episodes, a whole number per device, and the same count for 1, 2, 4 or 8 devices
     # so that a checkpoint restores on any of them

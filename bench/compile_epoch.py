@@ -15,6 +15,7 @@ import json
 import sys
 import time
 from pathlib import Path
+from typing import Annotated
 
 import jax
 import jax.numpy as jnp
@@ -37,18 +38,9 @@ class Args:
   """Registered env name."""
   backend: str = "auto"
   """auto | mjx | native."""
-  num_envs: int = 2
-  """Episodes collected per cycle."""
-  num_test_envs: int = 2
-  """Test episodes per epoch."""
-  batch_size: int = 32
-  """Transitions per gradient step."""
-  n_batches: int = 2
-  """Gradient steps per cycle."""
-  n_cycles: int = 2
-  """Cycles per epoch."""
-  buffer_size: int = 10_000
-  """Replay capacity in transitions."""
+  agent: Annotated[AgentConfig, tyro.conf.OmitArgPrefixes] = AgentConfig(
+      num_envs=2, num_test_envs=2, n_cycles=2, n_batches=2, batch_size=32, buffer_size=10_000)
+  """The learner's settings (train.py's flags: --num-envs, --batch-size, --n-batches, ...)."""
   forms: tuple[str, ...] = FORMS
   """Which forms to compile, in this order."""
   set: tuple[str, ...] = ()
@@ -91,12 +83,10 @@ def main(args: Args) -> dict:
   if unknown:
     raise SystemExit(f"compile_epoch.py: unknown form(s) {sorted(unknown)}; valid: {FORMS}")
   env = mjx_envs.make(args.env, backend=args.backend,
-                      max_envs=args.num_envs + args.num_test_envs, **parse_overrides(args.set))
-  cfg = AgentConfig(num_envs=args.num_envs, num_test_envs=args.num_test_envs,
-                    n_cycles=args.n_cycles, n_batches=args.n_batches,
-                    batch_size=args.batch_size, buffer_size=args.buffer_size)
+                      max_envs=args.agent.num_envs + args.agent.num_test_envs, **parse_overrides(args.set))
+  cfg = args.agent
   result = {"env": args.env, "backend": env.backend, "device": jax.devices()[0].device_kind,
-            "num_envs": args.num_envs}
+            "num_envs": args.agent.num_envs}
   for form in args.forms:
     result[form] = compile_seconds(form, env, cfg)
   if set(FORMS) <= set(result):

@@ -16,6 +16,7 @@ import json
 import sys
 import time
 from pathlib import Path
+from typing import Annotated
 
 import jax
 import jax.numpy as jnp
@@ -38,14 +39,8 @@ class Args:
   """Registered env name."""
   backend: str = "auto"
   """auto | mjx | native."""
-  num_envs: int = 64
-  """Episodes collected per cycle."""
-  batch_size: int = 256
-  """Transitions per gradient step."""
-  n_batches: int = 40
-  """Gradient steps per cycle."""
-  buffer_size: int = 1_000_000
-  """Replay capacity in transitions."""
+  agent: Annotated[AgentConfig, tyro.conf.OmitArgPrefixes] = AgentConfig(num_test_envs=1)
+  """The learner's settings (train.py's flags: --num-envs, --batch-size, --n-batches, ...)."""
   seconds: float = 5.0
   """Approximate measuring time per phase."""
   json: bool = False
@@ -83,7 +78,7 @@ def updates_fn(agent, n_batches: int):
 
 def update_only(agent, ts, args: Args) -> dict:
   env, T = agent.env, agent.env.episode_length
-  n = min(agent.capacity, max(args.num_envs, args.batch_size // T + 1))
+  n = min(agent.capacity, max(args.agent.num_envs, args.agent.batch_size // T + 1))
   k = jax.random.split(jax.random.PRNGKey(2), 4)
   episodes = replay.Episodes(
       obs=jax.random.normal(k[0], (n, T + 1, env.observation_size)),
@@ -91,14 +86,14 @@ def update_only(agent, ts, args: Args) -> dict:
       g=jax.random.normal(k[2], (n, env.goal_size)),
       u=jax.random.uniform(k[3], (n, T, env.action_size), minval=-1, maxval=1))
   ts = ts.replace(replay=replay.insert(ts.replay, episodes))
-  compile_s, t_update = timed(updates_fn(agent, args.n_batches), ts, seconds=args.seconds)
+  compile_s, t_update = timed(updates_fn(agent, args.agent.n_batches), ts, seconds=args.seconds)
   stats = jax.devices()[0].memory_stats() or {}
   return {
       "env": args.env, "backend": env.backend, "device": jax.devices()[0].device_kind,
-      "num_envs": args.num_envs, "batch_size": args.batch_size, "n_batches": args.n_batches,
+      "num_envs": args.agent.num_envs, "batch_size": args.agent.batch_size, "n_batches": args.agent.n_batches,
       "compile_s": round(compile_s, 2), "collect_env_steps_per_s": None,
-      "grad_steps_per_s": round(args.n_batches / t_update, 1),
-      "samples_per_s": round(args.n_batches * args.batch_size / t_update, 1),
+      "grad_steps_per_s": round(args.agent.n_batches / t_update, 1),
+      "samples_per_s": round(args.agent.n_batches * args.agent.batch_size / t_update, 1),
       "end_to_end_env_steps_per_s": None, "peak_memory_bytes": stats.get("peak_bytes_in_use"),
   }
 
@@ -113,34 +108,33 @@ def report(args: Args, result: dict) -> dict:
 
 
 def main(args: Args) -> dict:
-  env = mjx_envs.make(args.env, backend=args.backend, max_envs=args.num_envs + 1,
+  env = mjx_envs.make(args.env, backend=args.backend, max_envs=args.agent.num_envs + 1,
                       **parse_overrides(args.set))
-  cfg = AgentConfig(num_envs=args.num_envs, num_test_envs=1, n_batches=args.n_batches,
-                    batch_size=args.batch_size, buffer_size=args.buffer_size)
+  cfg = args.agent
   agent = DDPGHER(env, cfg)
   ts = agent.init(jax.random.PRNGKey(0))
   T = env.episode_length
-  steps_per_cycle = args.num_envs * T
+  steps_per_cycle = args.agent.num_envs * T
   if args.update_only:
     return report(args, update_only(agent, ts, args))
 
-  physics = rollout_fn(env, args.num_envs, T)
+  physics = rollout_fn(env, args.agent.num_envs, T)
   _, t_physics = timed(physics, jax.random.PRNGKey(1), seconds=args.seconds)
 
   def collect(ts):
-    return rollout(env, agent.policy(ts), ts.key, args.num_envs, 0, 0.0, cfg)[0]
+    return rollout(env, agent.policy(ts), ts.key, args.agent.num_envs, 0, 0.0, cfg)[0]
   _, t_collect = timed(collect, ts, seconds=args.seconds)
   episodes = jax.jit(collect)(ts)
 
   def store_and_sample(ts, episodes):  # what a cycle does between rollout and updates
-    ts = agent.store(ts, episodes, jnp.ones(args.num_envs, bool), ts.key)
-    keys = jax.random.split(ts.key, args.n_batches)
+    ts = agent.store(ts, episodes, jnp.ones(args.agent.num_envs, bool), ts.key)
+    keys = jax.random.split(ts.key, args.agent.n_batches)
     batches = jax.vmap(lambda k: agent.sample(k, ts))(keys)
     return ts.replay.size, ts.norm_o.mean.sum(), ts.norm_g.mean.sum(), batches.r.sum()
   _, t_replay = timed(store_and_sample, ts, episodes, seconds=args.seconds)
 
   ts = ts.replace(replay=replay.insert(ts.replay, episodes))
-  _, t_update = timed(updates_fn(agent, args.n_batches), ts, seconds=args.seconds)
+  _, t_update = timed(updates_fn(agent, args.agent.n_batches), ts, seconds=args.seconds)
 
   def cycle(ts):  # all but the replay (returning it would add a copy of the buffer)
     ts, m = agent.cycle(ts)
@@ -153,12 +147,12 @@ def main(args: Args) -> dict:
   total = sum(phases.values())
   result = {
       "env": args.env, "backend": env.backend, "device": jax.devices()[0].device_kind,
-      "num_envs": args.num_envs, "batch_size": args.batch_size, "n_batches": args.n_batches,
+      "num_envs": args.agent.num_envs, "batch_size": args.agent.batch_size, "n_batches": args.agent.n_batches,
       "compile_s": round(compile_s, 2),
       "physics_env_steps_per_s": round(steps_per_cycle / t_physics, 1),
       "collect_env_steps_per_s": round(steps_per_cycle / t_collect, 1),
-      "grad_steps_per_s": round(args.n_batches / t_update, 1),
-      "samples_per_s": round(args.n_batches * args.batch_size / t_update, 1),
+      "grad_steps_per_s": round(args.agent.n_batches / t_update, 1),
+      "samples_per_s": round(args.agent.n_batches * args.agent.batch_size / t_update, 1),
       "end_to_end_env_steps_per_s": round(steps_per_cycle / t_cycle, 1),
       "peak_memory_bytes": stats.get("peak_bytes_in_use"),
       "share": {k: round(v / total, 3) for k, v in phases.items()},

@@ -11,13 +11,14 @@ import jax
 import eval as evaluate
 import train
 from evaluation import tables
+from tiny_runs import train_args
 
 assert jax.device_count() == 4, jax.devices()
 root = Path(sys.argv[1])
 
 
 def args(out, devices, total_steps=400, resume=False):
-  return train.TrainArgs(env="reach", backend="native", num_envs=4, total_steps=total_steps,
+  return train_args(env="reach", backend="native", num_envs=4, total_steps=total_steps,
                          n_cycles=1, n_batches=3, batch_size=32, buffer_size=1000,
                          num_test_envs=4, out=str(root / out), checkpoint_every=1, seed=5,
                          devices=devices, resume=resume)

@@ -12,6 +12,10 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "bench"))
 import compile_epoch  # noqa: E402
 import env_throughput  # noqa: E402
 import train_throughput  # noqa: E402
+from agents.config import AgentConfig  # noqa: E402
+
+
+TINY_AGENT = AgentConfig(num_envs=2, num_test_envs=1, batch_size=16, n_batches=2, buffer_size=500)
 
 
 def test_env_throughput_json_rows(capsys):
@@ -25,9 +29,8 @@ def test_env_throughput_json_rows(capsys):
 
 
 def test_train_throughput_json_object(capsys):
-  train_throughput.main(train_throughput.Args(env="reach", backend="native", num_envs=2,
-                                              batch_size=16, n_batches=2, buffer_size=500,
-                                              seconds=0.05, json=True))
+  train_throughput.main(train_throughput.Args(
+      env="reach", backend="native", seconds=0.05, json=True, agent=TINY_AGENT))
   out = json.loads(capsys.readouterr().out)
   for k in ("compile_s", "collect_env_steps_per_s", "grad_steps_per_s",
             "end_to_end_env_steps_per_s", "peak_memory_bytes"):
@@ -37,10 +40,9 @@ def test_train_throughput_json_object(capsys):
 
 
 def test_train_throughput_update_only_times_the_gradient_steps(capsys):
-  train_throughput.main(train_throughput.Args(env="reach", backend="native", num_envs=2,
-                                              batch_size=16, n_batches=2, buffer_size=500,
-                                              seconds=0.05, json=True, update_only=True,
-                                              set=("n_substeps=5",)))
+  train_throughput.main(train_throughput.Args(
+      env="reach", backend="native", seconds=0.05, json=True, update_only=True, agent=TINY_AGENT,
+      set=("n_substeps=5",)))
   out = json.loads(capsys.readouterr().out)
   assert out["grad_steps_per_s"] > 0
   assert out["samples_per_s"] == pytest.approx(out["grad_steps_per_s"] * 16, rel=0.01)

@@ -11,6 +11,7 @@ import numpy as np
 import pytest
 
 from evaluation import behaviour, figures, tables
+from tiny_runs import train_args
 from bench.scripted import (episode_records, grab_plan, native_env, punch_plan, push_plan,
                                  reset_with_box, run_script_fingers)
 
@@ -144,7 +145,7 @@ def test_eval_of_a_run_uses_its_env_settings_and_reports_the_sweep_time(tmp_path
   import eval as evaluate
   import train
   run = tmp_path / "run"
-  assert train.main(train.TrainArgs(
+  assert train.main(train_args(
       env="push", backend="native", num_envs=2, total_steps=100, n_cycles=1, n_batches=2,
       batch_size=32, buffer_size=1000, num_test_envs=2, out=str(run),
       env_set=("n_substeps=8",))) == 0

@@ -4,6 +4,7 @@ computes shows here; a deliberate one regenerates the file (the command is below
 
 import csv
 from pathlib import Path
+from tiny_runs import train_args
 
 REFERENCE = Path(__file__).parent / "data" / "reference_push_metrics.csv"
 # python train.py --env push --backend native --num-envs 2 --num-test-envs 2 --n-cycles 2
@@ -14,7 +15,7 @@ ARGS = dict(env="push", backend="native", num_envs=2, num_test_envs=2, n_cycles=
 
 def test_a_seeded_tiny_run_reproduces_the_reference_metrics(tmp_path):
   import train
-  assert train.main(train.TrainArgs(**ARGS, out=str(tmp_path / "run"))) == 0
+  assert train.main(train_args(**ARGS, out=str(tmp_path / "run"))) == 0
   with (tmp_path / "run" / "metrics.csv").open() as f:
     got = list(csv.DictReader(f))
   with REFERENCE.open() as f:

@@ -214,8 +214,12 @@ def test_bad_counts_name_their_flag(tmp_path, capsys):
   import train
   assert train.main(_tiny(tmp_path / "a", total_steps=0)) == 2
   assert train.main(_tiny(tmp_path / "b", total_steps=-5)) == 2
-  assert train.main(_tiny(tmp_path / "c", num_envs=0)) == 2
-  assert train.main(_tiny(tmp_path / "d", polyak=1.5)) == 2
+  # the agent's settings are refused as the CLI parses them (AgentConfig checks its fields)
+  for flags in (["--num-envs", "0"], ["--polyak", "1.5"]):
+    with pytest.raises(SystemExit) as exit_:
+      train.parse_args(["--env", "reach", "--backend", "native", "--out", str(tmp_path / "c"),
+                        *flags])
+    assert exit_.value.code == 2
   errors = _errors(capsys, "train.py: error:")
   assert len(errors) == 4
   assert "--total-steps" in errors[0] and "--total-steps" in errors[1]

@@ -7,10 +7,22 @@ TINY = dict(env="reach", backend="native", num_envs=2, total_steps=200, n_cycles
             seed=3)
 
 
+def train_args(**settings):
+  """train.TrainArgs from flat settings as train.py's flags give them: the agent's fields over
+  the backend's preset (as the CLI does), the rest the run's."""
+  import dataclasses
+  from agents.config import AgentConfig, preset
+  import train
+  agent_names = {f.name for f in dataclasses.fields(AgentConfig)}
+  agent = {k: v for k, v in settings.items() if k in agent_names}
+  run = {k: v for k, v in settings.items() if k not in agent_names}
+  base = preset(run.get("preset", "default"), run["backend"])
+  return train.TrainArgs(**run, agent=base.replace(**agent))
+
+
 def tiny_args(out, **overrides):
   """train.TrainArgs of a tiny run into `out` (TINY with `overrides`)."""
-  import train
-  return train.TrainArgs(**{**TINY, "out": str(out), **overrides})
+  return train_args(**{**TINY, "out": str(out), **overrides})
 
 
 def metric_rows(run_dir):
