@@ -60,11 +60,6 @@ class DDPGHER:
     if cfg.num_envs > self.capacity:
       raise ValueError(f"num_envs={cfg.num_envs} episodes per cycle exceed the replay "
                        f"({cfg.buffer_size} transitions = {self.capacity} episodes)")
-    if cfg.target_update_every < 0:
-      raise ValueError(f"target_update_every must be >= 0, got {cfg.target_update_every}")
-    if cfg.batch_size > cfg.buffer_size:
-      raise ValueError(f"batch_size={cfg.batch_size} is larger than buffer_size={cfg.buffer_size}")
-    her.relabel_probability(cfg.replay_strategy, cfg.replay_k)  # validates the strategy
     self.actor = Actor(env.action_size, tuple(cfg.hidden), cfg.max_u)
     self.critic = Critic(tuple(cfg.hidden), cfg.max_u, cfg.critic_layer_norm)
     self.actor_tx = optax.adam(cfg.actor_lr)
