@@ -29,6 +29,9 @@ class EvalArgs:
   """Keep step-by-step records of this many of them (the first ones)."""
   render: int = 0
   """Write this many recorded episodes as GIF videos (needs offscreen GL)."""
+  render_kinds: bool = False
+  """With --render: the episodes of the panel figure (one per strategy and outcome, successes
+  first: a successful grab, punch, push...) instead of the first ones; named by their kind."""
   out: str | None = None
   """Output directory (default RUN_DIR/eval)."""
   chunk: int | None = None
@@ -105,15 +108,23 @@ def load_policy(run_dir: Path, backend: str, mesh=None, max_envs: int = 0, env_s
 
 
 def pick_panel_episodes(records: dict, table: dict, n_records: int):
-  """One recorded episode of each (strategy, success) kind, successes first."""
+  """One recorded episode of each (strategy, success) kind, successes first, a success that
+  sent the box over the barrier (wall, ditch) before one that did not; table: the whole
+  episode table (indices are those of the records), physics faults never picked."""
   import numpy as np
   picks = []
+  clean = ~np.asarray(table["physics_fault"][:n_records], bool)
+  crossed = np.asarray(table["crossed_barrier"][:n_records], bool)
   for ok in (True, False):
     for name in ("grab", "punch", "push", "none"):
-      idx = np.flatnonzero((table["strategy"][:n_records] == name) &
-                           (table["success"][:n_records].astype(bool) == ok))
+      kind = (table["strategy"][:n_records] == name) & clean & \
+          (table["success"][:n_records].astype(bool) == ok)
+      idx = np.flatnonzero(kind & crossed) if ok else np.empty(0, int)
+      over = idx.size > 0
+      idx = idx if over else np.flatnonzero(kind)
       if idx.size:
-        picks.append((int(idx[0]), f"{name}, {'success' if ok else 'miss'} (ep {idx[0]})"))
+        label = f"{name}, {'success' if ok else 'miss'}{', over the barrier' if over else ''}"
+        picks.append((int(idx[0]), f"{label} (ep {idx[0]})"))
   return picks[:6]
 
 
@@ -181,6 +192,7 @@ def evaluate(args: EvalArgs) -> int:
   tables.write_parquet(cols, out / "episodes.parquet")
   table = tables.read_parquet(out / "episodes.parquet")
   rows = tables.write_summary(table, out / "summary.csv")
+  episodes = table  # all of them, in record order
   faults = np.asarray(table["physics_fault"], bool)
   if faults.any():
     print(f"  {int(faults.sum()):,} episodes had a physics fault: left out of the figures and "
@@ -192,11 +204,16 @@ def evaluate(args: EvalArgs) -> int:
   figures.attempts_vs_steps_left(table, out / "figures" / "attempts_vs_steps_left.png")
   figures.success_density({env.name: table}, out / "figures" / "success_density.png")
   if records is not None:
-    picks = pick_panel_episodes(records, table, len(records["action"]))
+    picks = pick_panel_episodes(records, episodes, len(records["action"]))
     figures.episode_panels(records, picks, env.dt, out / "figures" / "episodes.png",
                            env.observation_layout)
   if args.render:
-    render_videos(env, records, args.render, out / "videos")
+    if records is None:
+      raise EvalError("--render needs recorded episodes (--record-steps > 0)")
+    n = len(records["action"])
+    picks = (pick_panel_episodes(records, episodes, n) if args.render_kinds else
+             [(i, "") for i in range(n)])
+    render_videos(env, records, picks[:args.render], out / "videos")
   for r in rows:
     print(f"  {r['strategy']:<6} {r['episodes']:>8} episodes  share {r['share']:.3f}  "
           f"success {r['success_rate']:.3f}  return {r['mean_return']:.1f}", file=sys.stderr)
@@ -214,21 +231,22 @@ def write_settings(path: Path, run_dir: Path, env, epoch: int, args: EvalArgs,
   path.write_text(json.dumps(settings, indent=1))
 
 
-def render_videos(env, records, n: int, out: Path) -> None:
+def render_videos(env, records, picks, out: Path) -> None:
+  """GIFs of the recorded episodes picks = [(index, kind label or "")], replayed natively."""
   import mjx_envs
   from evaluation import video
-  if records is None:
-    raise EvalError("--render needs recorded episodes (--record-steps > 0)")
   native = env if env.backend == "native" else mjx_envs.Env(env.name, env.config, "native")
   try:
     renderer = video.make_renderer(native.mj_model)
   except video.NoGLError as e:
     raise EvalError(str(e)) from None
   out.mkdir(parents=True, exist_ok=True)
-  for i in range(min(n, len(records["action"]))):
+  for i, kind in picks:
     frames = video.replay_frames(native, records["box_pos"][i, 0, :2],
                                  records["desired_goal"][i], records["action"][i], renderer)
-    video.write_gif(frames, out / f"episode_{i:03d}.gif", env.dt)
+    # "grab, success, over the barrier (ep 12)" -> episode_012_grab_success_over_the_barrier.gif
+    suffix = "_" + "_".join(kind.split(" (")[0].replace(",", "").split()) if kind else ""
+    video.write_gif(frames, out / f"episode_{i:03d}{suffix}.gif", env.dt)
 
 
 def compare(args: CompareArgs) -> int:

@@ -1,5 +1,6 @@
 """Behaviour labels on scripted episodes, the table, every figure, and a rendered frame."""
 
+import csv
 import json
 import os
 import subprocess
@@ -169,6 +170,42 @@ def test_eval_of_a_run_uses_its_env_settings_and_reports_the_sweep_time(tmp_path
   assert evaluate.main(["slim", str(run), "--out", str(small)]) == 2
 
 
+def test_panel_picks_index_the_records_and_skip_faulty_episodes():
+  import eval as evaluate
+  table = {"strategy": np.array(["grab", "grab", "punch", "push", "grab", "push"]),
+           "success": np.array([1, 1, 0, 1, 0, 1]),
+           "crossed_barrier": np.array([1, 0, 0, 0, 0, 1]),
+           "physics_fault": np.array([True, False, False, False, False, False])}
+  picks = evaluate.pick_panel_episodes({}, table, 6)
+  # episode 0 is a faulty "success": the successful grab shown is episode 1, at its own index;
+  # of the successful pushes the one over the barrier (5) comes before the first (3)
+  assert picks == [(1, "grab, success (ep 1)"), (5, "push, success, over the barrier (ep 5)"),
+                   (4, "grab, miss (ep 4)"), (2, "punch, miss (ep 2)")]
+
+
+def test_render_kinds_writes_one_gif_per_kind_named_by_it(tmp_path):
+  ok, why = _gl_available()
+  if not ok:
+    pytest.skip(f"no offscreen GL here: {why}")
+  import eval as evaluate
+  import train
+  run = tmp_path / "run"
+  assert train.main(train_args(
+      env="push", backend="native", num_envs=2, total_steps=100, n_cycles=1, n_batches=2,
+      batch_size=32, buffer_size=1000, num_test_envs=2, out=str(run))) == 0
+  assert evaluate.main([str(run), "--episodes", "8", "--record-steps", "8", "--chunk", "8",
+                        "--backend", "native", "--render", "3", "--render-kinds"]) == 0
+  table = tables.read_parquet(run / "eval" / "episodes.parquet")
+  want = []
+  for ok in (True, False):  # the panel's order: successes first, then by strategy
+    for name in ("grab", "punch", "push", "none"):
+      idx = np.flatnonzero((table["strategy"] == name) & (table["success"].astype(bool) == ok))
+      if idx.size:
+        want.append(f"episode_{idx[0]:03d}_{name}_{'success' if ok else 'miss'}.gif")  # no barrier
+  got = sorted(p.name for p in (run / "eval" / "videos").iterdir())
+  assert got == sorted(want[:3]) and got
+
+
 def test_gl_is_asked_for_only_with_render():
   """Without --render eval.py leaves MUJOCO_GL alone (a host without libEGL can still run a
   sweep); with it a GL back end that cannot load is one clear EvalError (fresh process, since
@@ -188,3 +225,16 @@ def test_gl_is_asked_for_only_with_render():
   lines = out.stdout.splitlines()
   assert lines[0] == "unset"
   assert lines[1].startswith("error: --render needs offscreen GL") and "no-such-gl" in lines[1]
+
+
+def test_the_pretrained_wall_policy_evaluates_on_a_fresh_clone(tmp_path):
+  """pretrained/wall (committed, < 1 MB) loads, verifies its checksum and succeeds: a trained
+  policy, not a fresh one (a fresh one succeeds about never on Wall)."""
+  import eval as evaluate
+  root = Path(__file__).resolve().parents[1]
+  policy = root / "pretrained" / "wall"
+  assert sum(p.stat().st_size for p in policy.iterdir()) < 1_000_000
+  assert evaluate.main([str(policy), "--episodes", "64", "--record-steps", "0", "--chunk", "64",
+                        "--backend", "native", "--out", str(tmp_path / "eval")]) == 0
+  rows = {r["strategy"]: r for r in csv.DictReader((tmp_path / "eval" / "summary.csv").open())}
+  assert int(rows["all"]["episodes"]) == 64 and float(rows["all"]["success_rate"]) > 0.05
