@@ -177,7 +177,10 @@ def test_train_bad_arguments_give_one_line(tmp_path, capsys):
   assert train.main(_tiny_args(tmp_path / "taken", total_steps=100)) == 0
   capsys.readouterr()  # its progress lines
   assert train.main(_tiny_args(tmp_path / "a", env="wal")) == 2
-  assert train.main(_tiny_args(tmp_path / "b", batch_size=5000, buffer_size=1000)) == 2
+  with pytest.raises(SystemExit) as exit_:  # AgentConfig refuses it as the CLI parses it
+    train.parse_args(["--env", "reach", "--backend", "native", "--out", str(tmp_path / "b"),
+                      "--batch-size", "5000", "--buffer-size", "1000"])
+  assert exit_.value.code == 2
   assert train.main(_tiny_args(tmp_path / "nothing", resume=True)) == 2
   assert train.main(_tiny_args(tmp_path / "taken")) == 2  # it holds a checkpoint
   assert train.main(_tiny_args(tmp_path / "c", env_set=("box_softness=1",))) == 2
