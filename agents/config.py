@@ -5,6 +5,8 @@ from __future__ import annotations
 
 import dataclasses
 
+from agents.her import relabel_probability
+
 
 @dataclasses.dataclass(frozen=True)
 class AgentConfig:
@@ -79,8 +81,8 @@ class AgentConfig:
       raise ValueError(f"noise_eps_range must be (low, high) with 0 <= low <= high, got "
                        f"{self.noise_eps_range}")
     if self.batch_size > self.buffer_size:
-      raise ValueError(f"batch_size={self.batch_size} is larger than buffer_size={self.buffer_size}")
-    from agents.her import relabel_probability
+      raise ValueError(f"batch_size={self.batch_size} is larger than "
+                       f"buffer_size={self.buffer_size}")
     relabel_probability(self.replay_strategy, self.replay_k)  # an unknown strategy is refused
     if not self.hidden or min(self.hidden) < 1:
       raise ValueError(f"hidden must be one or more layer widths >= 1, got {self.hidden}")

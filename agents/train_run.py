@@ -14,8 +14,6 @@ import signal
 import sys
 import time
 from pathlib import Path
-
-
 from typing import Annotated
 
 import tyro
@@ -105,6 +103,11 @@ def resolve(args: TrainArgs, backend: str) -> dict:
   return {**cfg, **agent_settings(agent), "backend": backend}
 
 
+def run_dir_of(args: TrainArgs) -> Path:
+  """The run directory: --out, or runs/ENV-sSEED."""
+  return Path(args.out or f"runs/{args.env}-s{args.seed}")
+
+
 def cli_defaults(argv: list[str]) -> TrainArgs:
   """The defaults the CLI parses argv against: the agent settings of --preset for the backend
   this machine resolves --backend to or, with --resume, the run's saved ones."""
@@ -112,7 +115,7 @@ def cli_defaults(argv: list[str]) -> TrainArgs:
   from mjx_envs.backends import resolve_backend
   first = tyro.cli(TrainArgs, args=[a for a in argv if a not in ("-h", "--help")],
                    default=TrainArgs(agent=AgentConfig()))
-  saved = Path(first.out or f"runs/{first.env}-s{first.seed}") / "config.json"
+  saved = run_dir_of(first) / "config.json"
   if first.resume and saved.exists():
     try:
       return TrainArgs(agent=AgentConfig.from_dict(json.loads(saved.read_text())))
@@ -195,7 +198,6 @@ def load_init_source(src_dir: Path, agent, env):
   import mjx_envs
   from mjx_envs.config import parse_overrides
   from agents import checkpoint
-  from agents.config import AgentConfig
   from agents.training import DDPGHER
   cfg_path = src_dir / "config.json"
   if not cfg_path.exists():
@@ -294,7 +296,6 @@ def run(args: TrainArgs) -> int:
   from mjx_envs.backends import resolve_backend
   from mjx_envs.config import parse_overrides
   from agents import checkpoint, sharding
-  from agents.config import AgentConfig
   from agents.metrics_log import MetricsLog, progress_line
   from agents.training import DDPGHER
 
@@ -307,7 +308,7 @@ def run(args: TrainArgs) -> int:
   except ValueError as e:
     raise UsageError(str(e)) from None
   check_counts(args)
-  run_dir = Path(args.out or f"runs/{args.env}-s{args.seed}")
+  run_dir = run_dir_of(args)
   start_fresh = not args.resume
   if args.resume:
     if not (run_dir / "config.json").exists():

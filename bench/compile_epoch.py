@@ -60,7 +60,7 @@ def epoch_program(form: str, env, cfg: AgentConfig):
     ts, metrics = agent.epoch(ts)
     # the test episodes alone, after the cycles (a key of their own: the state's is kept)
     _, _, stats = rollout(env, agent.policy(ts), jax.random.fold_in(ts.key, 1), 0,
-                          cfg.num_test_envs, ts.env_steps.astype(jnp.float32), agent.cfg)
+                          cfg.test_envs, ts.env_steps.astype(jnp.float32), agent.cfg)
     return ts, {**metrics, "test_success": stats.clean_mean(stats.success),
                 "test_return": stats.clean_mean(stats.ret)}
   return jax.jit(epoch, donate_argnums=0), agent.init(jax.random.PRNGKey(0))
@@ -83,7 +83,8 @@ def main(args: Args) -> dict:
   if unknown:
     raise SystemExit(f"compile_epoch.py: unknown form(s) {sorted(unknown)}; valid: {FORMS}")
   env = mjx_envs.make(args.env, backend=args.backend,
-                      max_envs=args.agent.num_envs + args.agent.num_test_envs, **parse_overrides(args.set))
+                      max_envs=args.agent.num_envs + args.agent.test_envs,
+                      **parse_overrides(args.set))
   cfg = args.agent
   result = {"env": args.env, "backend": env.backend, "device": jax.devices()[0].device_kind,
             "num_envs": args.agent.num_envs}

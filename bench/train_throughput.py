@@ -90,7 +90,8 @@ def update_only(agent, ts, args: Args) -> dict:
   stats = jax.devices()[0].memory_stats() or {}
   return {
       "env": args.env, "backend": env.backend, "device": jax.devices()[0].device_kind,
-      "num_envs": args.agent.num_envs, "batch_size": args.agent.batch_size, "n_batches": args.agent.n_batches,
+      "num_envs": args.agent.num_envs, "batch_size": args.agent.batch_size,
+      "n_batches": args.agent.n_batches,
       "compile_s": round(compile_s, 2), "collect_env_steps_per_s": None,
       "grad_steps_per_s": round(args.agent.n_batches / t_update, 1),
       "samples_per_s": round(args.agent.n_batches * args.agent.batch_size / t_update, 1),
@@ -147,7 +148,8 @@ def main(args: Args) -> dict:
   total = sum(phases.values())
   result = {
       "env": args.env, "backend": env.backend, "device": jax.devices()[0].device_kind,
-      "num_envs": args.agent.num_envs, "batch_size": args.agent.batch_size, "n_batches": args.agent.n_batches,
+      "num_envs": args.agent.num_envs, "batch_size": args.agent.batch_size,
+      "n_batches": args.agent.n_batches,
       "compile_s": round(compile_s, 2),
       "physics_env_steps_per_s": round(steps_per_cycle / t_physics, 1),
       "collect_env_steps_per_s": round(steps_per_cycle / t_collect, 1),

@@ -81,3 +81,12 @@ def test_brax_ppo_bench_measures_final_step_success_at_each_evaluation():
   assert steps[0] == 0 and steps[-1] >= 2000 and steps == sorted(steps)
   # success is a share of 4 episodes
   assert all(p["success"] in (0.0, 0.25, 0.5, 0.75, 1.0) for p in result["curve"])
+
+
+def test_compile_epoch_takes_the_agent_settings_test_envs_resolved(capsys):
+  """num_test_envs None (min(num_envs, 1000)) sizes the env and the after-cycles rollout."""
+  agent = AgentConfig(num_envs=2, num_test_envs=None, n_cycles=1, n_batches=1, batch_size=8,
+                      buffer_size=1000)
+  out = compile_epoch.main(compile_epoch.Args(env="reach", backend="native", agent=agent,
+                                              forms=("after_cycles",), json=True))
+  assert out["num_envs"] == 2 and out["after_cycles"]["hlo_lines"] > 0
