@@ -4,10 +4,12 @@
   python bench/sb3_baseline.py --env push --steps 128000 --out sb3_push.json
   python bench/sb3_baseline.py --env push --steps 100000000 --ours-time-limit-s 600 \
       --sb3-time-limit-s 600 --out sb3_push.json     # 10 minutes of learning each
+  python bench/sb3_baseline.py --env push --steps 600000 --no-run-sb3 \
+      --ours-flags="--num-envs 4 --n-cycles 50" --out ours_push.json   # ours, other settings
 
 Both learn `--env` on the native backend, one after the other in this process:
 - ours: train.py's main with the native defaults (64 envs; epochs of 10 cycles of 32 gradient
-  steps of 256) for --steps env steps (whole epochs);
+  steps of 256), or those with --ours-flags over them, for --steps env steps (whole epochs);
 - SB3: DDPG + HerReplayBuffer (future, n_sampled_goal 4) on mjx_envs.gym_env.GoalEnv with
   baselines' settings: 3 x 256 networks, lr 1e-3, gamma 1 - 1/T, tau 0.05, batch 256, Gaussian
   action noise 0.2, a 1M buffer, observations normalised and clipped to 5 (VecNormalize;
@@ -20,7 +22,8 @@ CPU-second of this process, less sensitive to other load on the machine) and the
 deterministic test success (at the final step) against env steps: ours is metrics.csv's
 test_success (num_test_envs 64, rounded up to 7 a cycle: 70 episodes per epoch), SB3's is
 --test-episodes episodes after every --test-every env steps (on VectorGoalEnv, one batch).
-JSON to --out and stdout.
+JSON to --out and stdout; SB3's curve is also written to --out after each of its tests (marked
+"partial"), so a long run that is killed keeps them, and Ctrl-C ends SB3's learning with them.
 """
 
 from __future__ import annotations
@@ -29,6 +32,7 @@ import csv
 import dataclasses
 import datetime
 import json
+import shlex
 import sys
 import tempfile
 import time
@@ -68,6 +72,9 @@ class Args:
   run_sb3: bool = True
   ours_dir: str | None = None
   """Run directory of our trainer (default: a temporary one)."""
+  ours_flags: str = ""
+  """More train.py flags for ours, as one string given with '=' (--ours-flags="--num-envs 4
+  --n-cycles 50"); they override the native defaults."""
   torch_threads: int = 1
   """torch.set_num_threads (0: torch's default, the CPU's cores). 1: on the 2-core CPU shared
   with other work, 2 threads made SB3's gradient steps 8x slower (OpenMP threads waiting on
@@ -89,10 +96,11 @@ def run_ours(args: Args) -> dict:
   with tempfile.TemporaryDirectory() as tmp:
     run_dir = Path(args.ours_dir or Path(tmp) / "run")
     t0, c0 = time.perf_counter(), time.process_time()
-    rc = train.main(train.TrainArgs(env=args.env, backend="native", total_steps=args.steps,
-                                    seed=args.seed, out=str(run_dir),
-                                    time_limit_s=args.ours_time_limit_s,
-                                    checkpoint_every=10**6))
+    argv = ["--env", args.env, "--backend", "native", "--total-steps", str(args.steps),
+            "--seed", str(args.seed), "--out", str(run_dir),
+            "--time-limit-s", str(args.ours_time_limit_s), "--checkpoint-every", str(10**6),
+            *shlex.split(args.ours_flags)]
+    rc = train.main(train.parse_args(argv))
     wall, cpu = time.perf_counter() - t0, time.process_time() - c0
     if rc:
       raise SystemExit(f"train.py exited with {rc}")
@@ -148,7 +156,9 @@ def sb3_test(model, test_env, episodes_env_seed: int) -> dict:
   return {"test_success": float(info["is_success"].mean()), "test_return": float(ret.mean())}
 
 
-def run_sb3(args: Args) -> dict:
+def run_sb3(args: Args, on_test=lambda partial: None) -> dict:
+  """SB3's learning in chunks of --test-every steps with a test after each; `on_test` gets
+  the result so far after every test, and Ctrl-C ends the run with the tests made."""
   import torch
   from mjx_envs.gym_env import VectorGoalEnv
   if args.torch_threads:
@@ -159,32 +169,39 @@ def run_sb3(args: Args) -> dict:
   test_env = VectorGoalEnv(mjx_envs.make(args.env, backend="native"), args.test_episodes)
   total = args.sb3_steps or args.steps
   curve, learn_s, learn_cpu_s, test_s = [], 0.0, 0.0, 0.0
-  while model.num_timesteps < total:
-    chunk = min(args.test_every, total - model.num_timesteps)
-    t0, c0 = time.perf_counter(), time.process_time()
-    model.learn(chunk, reset_num_timesteps=False)
-    learn_s += time.perf_counter() - t0
-    learn_cpu_s += time.process_time() - c0
-    t0 = time.perf_counter()
-    row = sb3_test(model, test_env, args.seed + len(curve))
-    test_s += time.perf_counter() - t0
-    ep = model.ep_success_buffer  # the last 100 training episodes
-    curve.append({"env_steps": int(model.num_timesteps), "wall_s": learn_s, **row,
-                  "train_success": float(np.mean(ep)) if len(ep) else float("nan")})
-    print(f"sb3 {curve[-1]}", file=sys.stderr)
-    if args.sb3_time_limit_s and learn_s >= args.sb3_time_limit_s:
-      break
-  return {
-      "settings": {"algo": "DDPG", "replay": "HerReplayBuffer future k=4", "net": [256] * 3,
-                   "learning_rate": 1e-3, "gamma": 1 - 1 / task.episode_length, "tau": 0.05,
-                   "batch_size": 256, "action_noise": 0.2, "buffer_size": args.sb3_buffer_size,
-                   "learning_starts": args.learning_starts, "train_freq": 1,
-                   "gradient_steps": 1, "normalize": args.normalize, "n_envs": 1,
-                   "torch_threads": torch.get_num_threads(), "torch": torch.__version__},
-      "env_steps": int(model.num_timesteps), "wall_s": learn_s, "cpu_s": learn_cpu_s,
-      "test_s": test_s, "env_steps_per_s": model.num_timesteps / learn_s,
-      "env_steps_per_cpu_s": model.num_timesteps / learn_cpu_s, "curve": curve,
-  }
+
+  def result() -> dict:
+    steps = curve[-1]["env_steps"] if curve else 0
+    return {"settings": settings, "env_steps": steps, "wall_s": learn_s, "cpu_s": learn_cpu_s,
+            "test_s": test_s, "env_steps_per_s": steps / max(learn_s, 1e-9),
+            "env_steps_per_cpu_s": steps / max(learn_cpu_s, 1e-9), "curve": curve}
+
+  settings = {"algo": "DDPG", "replay": "HerReplayBuffer future k=4", "net": [256] * 3,
+              "learning_rate": 1e-3, "gamma": 1 - 1 / task.episode_length, "tau": 0.05,
+              "batch_size": 256, "action_noise": 0.2, "buffer_size": args.sb3_buffer_size,
+              "learning_starts": args.learning_starts, "train_freq": 1,
+              "gradient_steps": 1, "normalize": args.normalize, "n_envs": 1,
+              "torch_threads": torch.get_num_threads(), "torch": torch.__version__}
+  try:
+    while model.num_timesteps < total:
+      chunk = min(args.test_every, total - model.num_timesteps)
+      t0, c0 = time.perf_counter(), time.process_time()
+      model.learn(chunk, reset_num_timesteps=False)
+      learn_s += time.perf_counter() - t0
+      learn_cpu_s += time.process_time() - c0
+      t0 = time.perf_counter()
+      row = sb3_test(model, test_env, args.seed + len(curve))
+      test_s += time.perf_counter() - t0
+      ep = model.ep_success_buffer  # the last 100 training episodes
+      curve.append({"env_steps": int(model.num_timesteps), "wall_s": learn_s, **row,
+                    "train_success": float(np.mean(ep)) if len(ep) else float("nan")})
+      print(f"sb3 {curve[-1]}", file=sys.stderr)
+      on_test(result())
+      if args.sb3_time_limit_s and learn_s >= args.sb3_time_limit_s:
+        break
+  except KeyboardInterrupt:  # keep the tests made; the unfinished chunk is dropped
+    print(f"sb3 interrupted after {len(curve)} tests", file=sys.stderr)
+  return result()
 
 
 def main(args: Args) -> dict:
@@ -195,7 +212,9 @@ def main(args: Args) -> dict:
   if args.run_ours:
     out["ours"] = run_ours(args)
   if args.run_sb3:
-    out["sb3"] = run_sb3(args)
+    def write_partial(partial: dict) -> None:
+      Path(args.out).write_text(json.dumps({**out, "sb3": partial, "partial": True}, indent=1))
+    out["sb3"] = run_sb3(args, write_partial)
   if args.run_ours and args.run_sb3:
     for k in ("env_steps_per_s", "env_steps_per_cpu_s"):
       out[f"ratio_{k}"] = out["ours"][k] / out["sb3"][k]

@@ -244,3 +244,49 @@ def test_sb3_baseline_bench_runs_sb3_and_writes_json(tmp_path):
   assert res["settings"]["gamma"] == 1 - 1 / 50 and res["settings"]["buffer_size"] == 5000
   assert res["env_steps_per_s"] > 0
   assert all(0 <= r["test_success"] <= 1 for r in res["curve"])
+
+
+def sb3_bench():
+  sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "bench"))
+  import sb3_baseline
+  return sb3_baseline
+
+
+def test_sb3_baseline_bench_writes_each_test_and_keeps_them_on_ctrl_c(tmp_path, monkeypatch):
+  """The JSON holds the curve after every test (a killed long run keeps its tests), and Ctrl-C
+  ends SB3's learning with the tests made."""
+  pytest.importorskip("stable_baselines3",
+                      reason="Stable-Baselines3 is not installed (optional extra: "
+                             "pip install -e '.[sb3]')")
+  sb3_baseline = sb3_bench()
+  out = tmp_path / "sb3.json"
+  seen_on_disk = []
+  real_test = sb3_baseline.sb3_test
+
+  def test_then_interrupt(model, test_env, seed):
+    if seen_on_disk or out.exists():  # the second test: read what the first one wrote
+      seen_on_disk.append(json.loads(out.read_text()))
+      raise KeyboardInterrupt
+    return real_test(model, test_env, seed)
+
+  monkeypatch.setattr(sb3_baseline, "sb3_test", test_then_interrupt)
+  sb3_baseline.main(sb3_baseline.Args(env="reach", run_ours=False, sb3_steps=500,
+                                      test_every=60, learning_starts=55, test_episodes=2,
+                                      sb3_buffer_size=5000, out=str(out)))
+  partial = seen_on_disk[0]
+  assert partial["partial"] and [r["env_steps"] for r in partial["sb3"]["curve"]] == [60]
+  final = json.loads(out.read_text())
+  assert "partial" not in final and final["sb3"]["env_steps"] == 60
+  assert [r["env_steps"] for r in final["sb3"]["curve"]] == [60]
+
+
+def test_sb3_baseline_bench_passes_train_flags_to_ours(tmp_path):
+  sb3_baseline = sb3_bench()
+  out = sb3_baseline.main(sb3_baseline.Args(
+      env="reach", steps=100, run_sb3=False, out=str(tmp_path / "ours.json"),
+      ours_flags="--num-envs 2 --n-cycles 1 --n-batches 3 --batch-size 8 --buffer-size 1000 "
+                 "--num-test-envs 2"))["ours"]
+  assert out["settings"]["num_envs"] == 2 and out["settings"]["n_batches"] == 3
+  assert out["settings"]["batch_size"] == 8 and out["settings"]["n_cycles"] == 1
+  # whole epochs of 2 envs x 1 cycle x 50 steps
+  assert out["env_steps"] == 100 and len(out["curve"]) == 1
