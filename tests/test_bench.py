@@ -90,3 +90,15 @@ def test_compile_epoch_takes_the_agent_settings_test_envs_resolved(capsys):
   out = compile_epoch.main(compile_epoch.Args(env="reach", backend="native", agent=agent,
                                               forms=("after_cycles",), json=True))
   assert out["num_envs"] == 2 and out["after_cycles"]["hlo_lines"] > 0
+
+
+def test_push_side_by_side_plot_draws_the_committed_curves(tmp_path):
+  import plot_push_side_by_side as plot
+  docs = Path(__file__).resolve().parents[1] / "docs"
+  out = tmp_path / "push.png"
+  plot.main(plot.Args(sb3=str(docs / "sb3_push_long.json"),
+                      ours=str(docs / "push_cpu_4env_metrics.csv"),
+                      ours_other_seed=str(docs / "push_cpu_4env_s1_metrics.csv"),
+                      ours_defaults=str(docs / "push_cpu_defaults_metrics.csv"),
+                      ppo=str(docs / "brax_ppo_push_cpu.json"), out=str(out)))
+  assert out.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and out.stat().st_size > 10_000
