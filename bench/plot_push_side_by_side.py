@@ -9,9 +9,9 @@ native defaults from a metrics.csv, brax's PPO from bench/brax_ppo.py's JSON.
 
 from __future__ import annotations
 
-import csv
 import dataclasses
 import json
+import sys
 from pathlib import Path
 
 import matplotlib
@@ -19,6 +19,9 @@ import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import tyro  # noqa: E402
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+from evaluation.tables import read_metrics  # noqa: E402
 
 
 @dataclasses.dataclass
@@ -35,12 +38,13 @@ class Args:
   ppo: str = "docs/brax_ppo_push_cpu.json"
   """bench/brax_ppo.py JSON."""
   max_steps: float = 6e6
+  """Native-defaults curve drawn up to this many env steps."""
   out: str = "docs/push_side_by_side.png"
 
 
-def metrics_curve(path: str) -> tuple[list[int], list[float]]:
-  rows = list(csv.DictReader(Path(path).open()))
-  return [int(r["env_steps"]) for r in rows], [float(r["test_success"]) for r in rows]
+def metrics_curve(path: str) -> tuple:
+  cols = read_metrics(path)
+  return cols["env_steps"], cols["test_success"]
 
 
 def main(args: Args) -> None:
@@ -53,8 +57,8 @@ def main(args: Args) -> None:
     ax.plot(*metrics_curve(args.ours_other_seed), color=line.get_color(), alpha=0.5, lw=0.8,
             label=args.ours_label + ", seed 1")
   steps, success = metrics_curve(args.ours_defaults)
-  keep = [i for i, s in enumerate(steps) if s <= args.max_steps]
-  ax.plot([steps[i] for i in keep], [success[i] for i in keep], label="ours, native defaults")
+  keep = steps <= args.max_steps
+  ax.plot(steps[keep], success[keep], label="ours, native defaults")
   ppo = [r for r in json.loads(Path(args.ppo).read_text())["curve"] if r["env_steps"] > 0]
   ax.plot([r["env_steps"] for r in ppo], [r["success"] for r in ppo], label="brax PPO",
           marker="o")

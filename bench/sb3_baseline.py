@@ -170,18 +170,19 @@ def run_sb3(args: Args, on_test=lambda partial: None) -> dict:
   total = args.sb3_steps or args.steps
   curve, learn_s, learn_cpu_s, test_s = [], 0.0, 0.0, 0.0
 
-  def result() -> dict:
-    steps = curve[-1]["env_steps"] if curve else 0
-    return {"settings": settings, "env_steps": steps, "wall_s": learn_s, "cpu_s": learn_cpu_s,
-            "test_s": test_s, "env_steps_per_s": steps / max(learn_s, 1e-9),
-            "env_steps_per_cpu_s": steps / max(learn_cpu_s, 1e-9), "curve": curve}
-
   settings = {"algo": "DDPG", "replay": "HerReplayBuffer future k=4", "net": [256] * 3,
               "learning_rate": 1e-3, "gamma": 1 - 1 / task.episode_length, "tau": 0.05,
               "batch_size": 256, "action_noise": 0.2, "buffer_size": args.sb3_buffer_size,
               "learning_starts": args.learning_starts, "train_freq": 1,
               "gradient_steps": 1, "normalize": args.normalize, "n_envs": 1,
               "torch_threads": torch.get_num_threads(), "torch": torch.__version__}
+
+  def result() -> dict:
+    steps = curve[-1]["env_steps"] if curve else 0
+    return {"settings": settings, "env_steps": steps, "wall_s": learn_s, "cpu_s": learn_cpu_s,
+            "test_s": test_s, "env_steps_per_s": steps / max(learn_s, 1e-9),
+            "env_steps_per_cpu_s": steps / max(learn_cpu_s, 1e-9), "curve": curve}
+
   try:
     while model.num_timesteps < total:
       chunk = min(args.test_every, total - model.num_timesteps)

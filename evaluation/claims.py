@@ -41,19 +41,6 @@ class Claim:
   verdict: str
 
 
-def _read_metrics(path: Path) -> dict:
-  with path.open() as f:
-    rows = list(csv.DictReader(f))
-  cols = {}
-  for k in (rows[0] if rows else {}):
-    vals = [r[k] for r in rows]
-    try:
-      cols[k] = np.array([float(v) if v != "" else np.nan for v in vals])
-    except ValueError:
-      cols[k] = np.array(vals)
-  return cols
-
-
 def load_runs(run_dirs, eval_dir: str = "eval") -> list[Run]:
   runs = []
   for d in map(Path, run_dirs):
@@ -64,7 +51,7 @@ def load_runs(run_dirs, eval_dir: str = "eval") -> list[Run]:
       t = tables.read_parquet(path)
       keep = ~np.asarray(t.get("physics_fault", np.zeros(len(t["success"]))), bool)
       episodes = {k: np.asarray(v)[keep] for k, v in t.items()}
-    runs.append(Run(d.name, cfg["env"], _read_metrics(d / "metrics.csv"), episodes))
+    runs.append(Run(d.name, cfg["env"], tables.read_metrics(d / "metrics.csv"), episodes))
   return runs
 
 

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import csv
 from pathlib import Path
 
 import matplotlib
@@ -10,6 +9,8 @@ import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
+
+from evaluation import tables  # noqa: E402
 
 COLORS = {"grab": "tab:blue", "punch": "tab:orange", "push": "tab:green", "none": "tab:gray"}
 
@@ -89,10 +90,8 @@ def training_curves(run_dirs: list[Path], path: Path, column: str = "test_return
   """Fig. 5a: a column of metrics.csv against env steps, one line per run."""
   fig, ax = plt.subplots(figsize=(6, 4))
   for run in run_dirs:
-    with (Path(run) / "metrics.csv").open() as f:
-      rows = list(csv.DictReader(f))
-    ax.plot([int(r["env_steps"]) for r in rows], [float(r[column]) for r in rows],
-            label=Path(run).name)
+    cols = tables.read_metrics(Path(run) / "metrics.csv")
+    ax.plot(cols["env_steps"], cols[column], label=Path(run).name)
   ax.set_xlabel("env steps")
   ax.set_ylabel(column.replace("_", " "))
   ax.legend(fontsize=8)

@@ -1,4 +1,5 @@
-"""The per-episode table (Parquet) and its summary by strategy (CSV)."""
+"""The per-episode table (Parquet), its summary by strategy (CSV), and a run's metrics.csv read
+back as columns."""
 
 from __future__ import annotations
 
@@ -71,3 +72,18 @@ def write_summary(table: dict, path: Path) -> list[dict]:
     w.writeheader()
     w.writerows(rows)
   return rows
+
+
+def read_metrics(path: Path) -> dict:
+  """A metrics.csv (train.py's per-epoch log) as {column: array}: numbers as floats (empty
+  cells NaN), other columns as strings."""
+  with Path(path).open() as f:
+    rows = list(csv.DictReader(f))
+  cols = {}
+  for k in (rows[0] if rows else {}):
+    vals = [r[k] for r in rows]
+    try:
+      cols[k] = np.array([float(v) if v != "" else np.nan for v in vals])
+    except ValueError:
+      cols[k] = np.array(vals)
+  return cols

@@ -233,8 +233,7 @@ def test_sb3_baseline_bench_runs_sb3_and_writes_json(tmp_path):
   pytest.importorskip("stable_baselines3",
                       reason="Stable-Baselines3 is not installed (optional extra: "
                              "pip install -e '.[sb3]')")
-  sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "bench"))
-  import sb3_baseline
+  sb3_baseline = sb3_bench()
   out = tmp_path / "sb3.json"
   sb3_baseline.main(sb3_baseline.Args(env="reach", run_ours=False, sb3_steps=110,
                                       test_every=60, learning_starts=55, test_episodes=2,
