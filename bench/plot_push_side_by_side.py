@@ -48,6 +48,11 @@ def metrics_curve(path: str) -> tuple:
 
 
 def main(args: Args) -> None:
+  inputs = [args.sb3, args.ours, args.ours_defaults, args.ppo] + \
+      ([args.ours_other_seed] if args.ours_other_seed else [])
+  missing = [p for p in inputs if not Path(p).is_file()]
+  if missing:
+    raise SystemExit(f"plot_push_side_by_side.py: no such curve file: {', '.join(missing)}")
   fig, ax = plt.subplots(figsize=(6.4, 3.6))
   sb3 = json.loads(Path(args.sb3).read_text())["sb3"]["curve"]
   ax.plot([r["env_steps"] for r in sb3], [r["test_success"] for r in sb3],

@@ -102,3 +102,10 @@ def test_push_side_by_side_plot_draws_the_committed_curves(tmp_path):
                       ours_defaults=str(docs / "push_cpu_defaults_metrics.csv"),
                       ppo=str(docs / "brax_ppo_push_cpu.json"), out=str(out)))
   assert out.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and out.stat().st_size > 10_000
+
+
+def test_push_side_by_side_plot_names_a_missing_curve_file(tmp_path):
+  import plot_push_side_by_side as plot
+  with pytest.raises(SystemExit, match="no such curve file: .*nope.json"):
+    plot.main(plot.Args(sb3=str(tmp_path / "nope.json"), out=str(tmp_path / "p.png")))
+  assert not (tmp_path / "p.png").exists()
