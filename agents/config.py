@@ -4,8 +4,10 @@ CLIs start from: one per backend and the published setup."""
 from __future__ import annotations
 
 import dataclasses
+import math
 
 from agents.her import relabel_probability
+from agents.replay import RETENTIONS
 
 
 @dataclasses.dataclass(frozen=True)
@@ -45,6 +47,24 @@ class AgentConfig:
   """Hidden layer widths of the actor and the critic."""
   critic_layer_norm: bool = False
   """Layer norm in the critic's hidden layers (not in baselines)."""
+  twin_critics: bool = False
+  """Two critics, each regressed on the smaller of the two target critics' values; the actor
+  follows the first (TD3's clipped double Q)."""
+  target_noise: float = 0.0
+  """Std (times max_u) of Gaussian noise on the target actor's action in the critic target,
+  clipped to +-target_noise_clip (TD3's target-policy smoothing; 0: none)."""
+  target_noise_clip: float = 0.5
+  """Bound (times max_u) of the target-policy noise."""
+  actor_update_every: int = 1
+  """Update the actor every this many critic steps (TD3's delay; 1: every step)."""
+  n_step: int = 1
+  """Critic targets from n-step returns of the relabelled rewards, truncated at the episode
+  end and bootstrapped with gamma^(steps taken); 1: one-step targets (baselines)."""
+  max_grad_norm: float = 0.0
+  """Clip each network's gradient to this global norm before Adam (0: no clipping)."""
+  replay_retention: str = "fifo"
+  """Which episodes a full replay overwrites: fifo (the oldest) or random (uniformly random
+  ones, as baselines' buffer)."""
   max_u: float = 1.0
   """Largest action component."""
   random_eps: float = 0.3
@@ -59,13 +79,18 @@ class AgentConfig:
   """Smallest standard deviation of the normalisers."""
 
   def __post_init__(self):
-    for name in ("num_envs", "n_cycles", "n_batches", "batch_size", "buffer_size"):
+    for name, value in dataclasses.asdict(self).items():
+      for v in (value if isinstance(value, (tuple, list)) else (value,)):
+        if isinstance(v, float) and not math.isfinite(v):
+          raise ValueError(f"{name} must be finite, got {value}")
+    for name in ("num_envs", "n_cycles", "n_batches", "batch_size", "buffer_size",
+                 "actor_update_every", "n_step"):
       if getattr(self, name) < 1:
         raise ValueError(f"{name} must be at least 1, got {getattr(self, name)}")
     if self.num_test_envs is not None and self.num_test_envs < 0:
       raise ValueError(f"num_test_envs must be >= 0, got {self.num_test_envs}")
     for name in ("replay_k", "target_update_every", "action_l2", "noise_eps",
-                 "norm_eps"):
+                 "norm_eps", "target_noise", "target_noise_clip", "max_grad_norm"):
       if getattr(self, name) < 0:
         raise ValueError(f"{name} must be >= 0, got {getattr(self, name)}")
     for name in ("actor_lr", "critic_lr", "max_u", "norm_clip"):
@@ -84,6 +109,9 @@ class AgentConfig:
       raise ValueError(f"batch_size={self.batch_size} is larger than "
                        f"buffer_size={self.buffer_size}")
     relabel_probability(self.replay_strategy, self.replay_k)  # an unknown strategy is refused
+    if self.replay_retention not in RETENTIONS:
+      raise ValueError(f"unknown replay_retention {self.replay_retention!r}; valid: "
+                       f"{', '.join(RETENTIONS)}")
     if not self.hidden or min(self.hidden) < 1:
       raise ValueError(f"hidden must be one or more layer widths >= 1, got {self.hidden}")
 
@@ -107,8 +135,12 @@ class AgentConfig:
 
 
 # The presets. The GPU backends (mjx, warp) share one learner: only the physics differs.
-GPU_DEFAULTS = AgentConfig(num_envs=8192, n_cycles=10, n_batches=200, batch_size=8192,
-                           buffer_size=10_000_000, target_update_every=10)
+# Chosen by the Wall screen on one H200 (2026-12-15, RESULTS.md): 67 gradient samples per
+# stored transition, 2048 envs so that the policy changes often per env step, a layer-normed
+# critic; 5 cycles keep an epoch at a few seconds (one cycle is ~1 s on warp).
+GPU_DEFAULTS = AgentConfig(num_envs=2048, n_cycles=5, n_batches=1000, batch_size=8192,
+                           buffer_size=10_000_000, target_update_every=10,
+                           critic_layer_norm=True)
 NATIVE_DEFAULTS = AgentConfig(num_envs=64, n_cycles=10, n_batches=32, batch_size=256,
                               buffer_size=1_000_000, target_update_every=0)
 BACKEND_DEFAULTS = {"mjx": GPU_DEFAULTS, "warp": GPU_DEFAULTS, "native": NATIVE_DEFAULTS}

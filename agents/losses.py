@@ -1,6 +1,10 @@
-"""DDPG losses on a batch of (relabelled) transitions."""
+"""DDPG losses on a batch of (relabelled) transitions, and the critic target they regress on
+(baselines' one-step target, or with TD3's twin critics and target-policy smoothing, and
+n-step returns where the batch carries them)."""
 
 from __future__ import annotations
+
+import dataclasses
 
 import jax
 import jax.numpy as jnp
@@ -9,28 +13,74 @@ from agents.her import Transitions
 from agents.policy import Policy
 
 
-def critic_target(r, q_next, gamma: float):
-  """y = clip(r + gamma Q'(o', g, pi'(o', g)), -1/(1-gamma), 0); no done mask, since the
-  episodes have a fixed length and bootstrapping through the last step is intended."""
-  return jnp.clip(r + gamma * q_next, -1.0 / (1.0 - gamma), 0.0)
+@dataclasses.dataclass(frozen=True)
+class TargetRule:
+  """The static settings of the critic target."""
+  gamma: float
+  twin: bool = False
+  """Two critics: the target takes the smaller of the two target critics' values."""
+  noise: float = 0.0
+  """Std (times max_u) of the Gaussian noise on the target actor's action (0: none)."""
+  noise_clip: float = 0.5
+  """Bound (times max_u) of that noise."""
+  max_u: float = 1.0
+
+
+def critic_target(r, q_next, gamma: float, discount=None):
+  """y = clip(r + discount Q'(o', g, pi'(o', g)), -1/(1-gamma), 0), discount = gamma unless
+  given (gamma^n of n-step returns); no done mask, since the episodes have a fixed length and
+  bootstrapping through the last step is intended."""
+  return jnp.clip(r + (gamma if discount is None else discount) * q_next,
+                  -1.0 / (1.0 - gamma), 0.0)
+
+
+def critic_values(critic, params, o, g, u, twin: bool):
+  """Q(o, g, u) for normalised inputs: (batch,), or (2, batch) for twin critics (their
+  weights stacked on a leading axis)."""
+  if twin:
+    return jax.vmap(critic.apply, in_axes=(0, None, None, None))(params, o, g, u)
+  return critic.apply(params, o, g, u)
+
+
+def first_critic(params, twin: bool):
+  """The critic the actor follows: the first of twin critics."""
+  return jax.tree.map(lambda x: x[0], params) if twin else params
+
+
+def td_target(batch: Transitions, target_policy: Policy, target_critic_params, critic,
+              rule: TargetRule, key=None):
+  """The critic's regression target from the batch's reward, bootstrap observation o2, goal g
+  and discount, through the target actor (with the current normalizers) and target critics;
+  `key` draws the smoothing noise where rule.noise > 0."""
+  o2, g = target_policy.inputs(batch.o2, batch.g)
+  u2 = target_policy.act(batch.o2, batch.g)
+  if rule.noise > 0:
+    bound = rule.noise_clip * rule.max_u
+    eps = jnp.clip(rule.noise * rule.max_u * jax.random.normal(key, u2.shape), -bound, bound)
+    u2 = jnp.clip(u2 + eps, -rule.max_u, rule.max_u)
+  q_next = critic_values(critic, target_critic_params, o2, g, u2, rule.twin)
+  if rule.twin:
+    q_next = q_next.min(0)
+  return jax.lax.stop_gradient(critic_target(batch.r, q_next, rule.gamma, batch.discount))
 
 
 def critic_loss(critic_params, target_policy: Policy, target_critic_params, critic,
-                batch: Transitions, gamma: float):
-  """Mean squared TD error of Q(o, g, u) against the target networks' bootstrap; the policy
-  argument is the target actor with the current normalizers."""
+                batch: Transitions, rule: TargetRule, key=None):
+  """Mean squared TD error of Q(o, g, u) (summed over twin critics) against td_target; the
+  policy argument is the target actor with the current normalizers. Returns (loss, Q of the
+  first critic)."""
+  y = td_target(batch, target_policy, target_critic_params, critic, rule, key)
   o, g = target_policy.inputs(batch.o, batch.g)
-  o2, _ = target_policy.inputs(batch.o2, batch.g)
-  u2 = target_policy.act(batch.o2, batch.g)
-  q_next = critic.apply(target_critic_params, o2, g, u2)
-  y = jax.lax.stop_gradient(critic_target(batch.r, q_next, gamma))
-  q = critic.apply(critic_params, o, g, batch.u)
+  q = critic_values(critic, critic_params, o, g, batch.u, rule.twin)
+  if rule.twin:
+    return jnp.mean(jnp.sum(jnp.square(y[None] - q), 0)), q[0]
   return jnp.mean(jnp.square(y - q)), q
 
 
 def actor_loss(actor_params, policy: Policy, critic_params, critic, batch: Transitions,
                action_l2: float, max_u: float):
-  """-Q(o, g, pi(o, g)) plus the L2 penalty on pi / max_u, for the actor weights given."""
+  """-Q(o, g, pi(o, g)) plus the L2 penalty on pi / max_u, for the actor weights given (one
+  critic's weights: first_critic of twins)."""
   policy = policy.with_params(actor_params)
   o, g = policy.inputs(batch.o, batch.g)
   pi = policy.act(batch.o, batch.g)

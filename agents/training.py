@@ -37,6 +37,12 @@ class TrainingState:
   key: jax.Array
 
 
+def optimizer(lr: float, max_grad_norm: float) -> optax.GradientTransformation:
+  """Adam, after clipping the gradient to max_grad_norm (global norm) where it is > 0."""
+  adam = optax.adam(lr)
+  return optax.chain(optax.clip_by_global_norm(max_grad_norm), adam) if max_grad_norm else adam
+
+
 class DDPGHER:
   """Static description of the learner for one env; its methods are pure functions."""
 
@@ -62,8 +68,10 @@ class DDPGHER:
                        f"({cfg.buffer_size} transitions = {self.capacity} episodes)")
     self.actor = Actor(env.action_size, tuple(cfg.hidden), cfg.max_u)
     self.critic = Critic(tuple(cfg.hidden), cfg.max_u, cfg.critic_layer_norm)
-    self.actor_tx = optax.adam(cfg.actor_lr)
-    self.critic_tx = optax.adam(cfg.critic_lr)
+    self.actor_tx = optimizer(cfg.actor_lr, cfg.max_grad_norm)
+    self.critic_tx = optimizer(cfg.critic_lr, cfg.max_grad_norm)
+    self.target_rule = losses.TargetRule(self.gamma, cfg.twin_critics, cfg.target_noise,
+                                         cfg.target_noise_clip, cfg.max_u)
     self.trace_count = 0  # times the cycles were traced (a Python side effect)
 
   def constrain(self, tree):
@@ -79,7 +87,10 @@ class DDPGHER:
     g = jnp.zeros((1, self.env.goal_size))
     u = jnp.zeros((1, self.env.action_size))
     actor_params = self.actor.init(k_a, o, g)
-    critic_params = self.critic.init(k_c, o, g, u)
+    if self.cfg.twin_critics:  # two critics' weights stacked on a leading axis
+      critic_params = jax.vmap(lambda k: self.critic.init(k, o, g, u))(jax.random.split(k_c))
+    else:
+      critic_params = self.critic.init(k_c, o, g, u)
     return TrainingState(
         actor_params=actor_params, critic_params=critic_params,
         # copies: donated buffers must not alias
@@ -96,7 +107,8 @@ class DDPGHER:
 
   def _sample(self, key, episodes, n_valid, batch_size):
     return self.constrain(her.sample(key, episodes, n_valid, batch_size, self.env.compute_reward,
-                                     self.cfg.replay_strategy, self.cfg.replay_k))
+                                     self.cfg.replay_strategy, self.cfg.replay_k,
+                                     self.cfg.n_step, self.gamma))
 
   def policy(self, ts: TrainingState) -> Policy:
     """The deterministic policy of a state: its actor and normalizers."""
@@ -107,20 +119,40 @@ class DDPGHER:
     return self._sample(key, ts.replay.data, ts.replay.size, batch_size or self.cfg.batch_size)
 
   def update(self, ts: TrainingState, key):
-    """One gradient step of the critic and the actor on a fresh batch."""
+    """One gradient step of the critic and (every actor_update_every steps) the actor on a
+    fresh batch."""
     cfg = self.cfg
+    if cfg.target_noise > 0:  # a key of its own only where the target is smoothed
+      key, k_noise = jax.random.split(key)
+    else:
+      k_noise = None
     batch = self.sample(key, ts)
     policy = self.policy(ts)
     (c_loss, q), c_grads = jax.value_and_grad(losses.critic_loss, has_aux=True)(
         ts.critic_params, policy.with_params(ts.target_actor_params), ts.target_critic_params,
-        self.critic, batch, self.gamma)
-    a_loss, a_grads = jax.value_and_grad(losses.actor_loss)(
-        ts.actor_params, policy, ts.critic_params, self.critic, batch, cfg.action_l2, cfg.max_u)
+        self.critic, batch, self.target_rule, k_noise)
+    critic = losses.first_critic(ts.critic_params, cfg.twin_critics)
+
+    def actor_step(ts):
+      a_loss, a_grads = jax.value_and_grad(losses.actor_loss)(
+          ts.actor_params, policy, critic, self.critic, batch, cfg.action_l2, cfg.max_u)
+      a_upd, actor_opt = self.actor_tx.update(a_grads, ts.actor_opt, ts.actor_params)
+      return optax.apply_updates(ts.actor_params, a_upd), actor_opt, a_loss
+
+    def actor_held(ts):  # TD3's delay: the loss is reported, the actor kept
+      a_loss = losses.actor_loss(ts.actor_params, policy, critic, self.critic, batch,
+                                 cfg.action_l2, cfg.max_u)
+      return ts.actor_params, ts.actor_opt, a_loss
+
+    if cfg.actor_update_every == 1:
+      actor_params, actor_opt, a_loss = actor_step(ts)
+    else:
+      actor_params, actor_opt, a_loss = jax.lax.cond(
+          ts.grad_steps % cfg.actor_update_every == 0, actor_step, actor_held, ts)
     c_upd, critic_opt = self.critic_tx.update(c_grads, ts.critic_opt, ts.critic_params)
-    a_upd, actor_opt = self.actor_tx.update(a_grads, ts.actor_opt, ts.actor_params)
     ts = ts.replace(critic_params=optax.apply_updates(ts.critic_params, c_upd),
-                    actor_params=optax.apply_updates(ts.actor_params, a_upd),
-                    critic_opt=critic_opt, actor_opt=actor_opt, grad_steps=ts.grad_steps + 1)
+                    actor_params=actor_params, critic_opt=critic_opt, actor_opt=actor_opt,
+                    grad_steps=ts.grad_steps + 1)
     return ts, {"critic_loss": c_loss, "actor_loss": a_loss, "q_mean": q.mean()}
 
   def update_targets(self, ts: TrainingState) -> TrainingState:
@@ -136,7 +168,11 @@ class DDPGHER:
     update the normalizer from them alone; the others leave no trace."""
     cfg = self.cfg
     kept, n_kept = replay.keep_first(episodes, keep)
-    rep = replay.insert(ts.replay, kept, n_kept)
+    if cfg.replay_retention == "random":  # a key of its own only where slots are drawn
+      key, k_slots = jax.random.split(key)
+    else:
+      k_slots = None
+    rep = replay.insert(ts.replay, kept, n_kept, cfg.replay_retention, k_slots)
     rep = rep.replace(data=self.constrain(rep.data))
     # as baselines: the normalizer sees relabelled transitions of the new episodes
     fresh = self._sample(key, kept, n_kept, cfg.num_envs * self.T)

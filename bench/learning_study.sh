@@ -4,7 +4,8 @@
 #   bash bench/learning_study.sh SETTINGS_FILE
 # SETTINGS_FILE: one run per line, "NAME train.py-arguments..." ('#' starts a comment).
 # Env: RUNS (run directories, default /tmp/runs), EVAL_EPISODES (sweep on EVAL_BACKEND, default
-# warp; 0: none), NATIVE_EPISODES (a second sweep on native MuJoCo; 0: none), SERIAL=1 trains
+# warp; 0: none), NATIVE_EPISODES (a second sweep on native MuJoCo; 0: none) with NATIVE_SET
+# (KEY=VALUE scene settings over the run's, e.g. finer physics; default none), SERIAL=1 trains
 # the settings one after the other (for wall-clock figures) instead of side by side.
 # TRAIN_TIMEOUT=S interrupts (Ctrl-C: it checkpoints) a training still running after S seconds
 # (default 0: none). EXPORT=1 adds each final policy (eval.py export, < 1 MB) to the archive,
@@ -31,18 +32,25 @@ while read -r name args; do
   if [[ "${SERIAL:-0}" == 1 ]]; then train "$name" $args; else train "$name" $args & fi
 done < "$1"
 wait
+archive() { tar czf "$out/study.tgz" -C "$out" study; }  # after each stage: a cut call keeps it
 for name in "${names[@]}"; do
   cp "$runs/$name/metrics.csv" "$study/${name}_metrics.csv" 2>/dev/null
   cp "$runs/$name/config.json" "$study/${name}_config.json" 2>/dev/null
   if [[ "${EXPORT:-0}" == 1 ]]; then
     python3 eval.py export "$runs/$name" --out "$study/${name}_policy" > /dev/null 2>&1
   fi
+  archive
   for sweep in "${EVAL_BACKEND:-warp}:${EVAL_EPISODES:-0}" "native:${NATIVE_EPISODES:-0}"; do
     backend=${sweep%%:*}; episodes=${sweep##*:}
     [[ "$episodes" == 0 ]] && continue
+    set_args=()
+    [[ "$backend" == native && -n "${NATIVE_SET:-}" ]] && set_args=(--env-set ${NATIVE_SET})
     python3 eval.py "$runs/$name" --episodes "$episodes" --record-steps 0 --backend "$backend" \
-      --out "$runs/$name/eval_$backend" > "$study/${name}_eval_$backend.log" 2>&1
+      --out "$runs/$name/eval_$backend" "${set_args[@]}" > "$study/${name}_eval_$backend.log" 2>&1
     cp "$runs/$name/eval_$backend/summary.csv" "$study/${name}_summary_$backend.csv" 2>/dev/null
+    python3 bench/episode_digest.py "$runs/$name/eval_$backend/episodes.parquet" \
+      "$study/${name}_$backend" >> "$study/${name}_eval_$backend.log" 2>&1
+    archive
   done
 done
 for name in "${names[@]}"; do  # the last epochs of each run, for a first look
@@ -56,4 +64,4 @@ for r in rows[-3:]:
                  if k in r))
 PY
 done
-tar czf "$out/study.tgz" -C "$out" study
+archive
