@@ -1,6 +1,7 @@
 """The benchmark scripts run and print the figures their users read (tiny sizes; no timing
 is asserted)."""
 
+import csv
 import json
 import sys
 from pathlib import Path
@@ -109,3 +110,34 @@ def test_push_side_by_side_plot_names_a_missing_curve_file(tmp_path):
   with pytest.raises(SystemExit, match="no such curve file: .*nope.json"):
     plot.main(plot.Args(sb3=str(tmp_path / "nope.json"), out=str(tmp_path / "p.png")))
   assert not (tmp_path / "p.png").exists()
+
+
+def test_episode_digest_bins_target_x_and_keeps_a_subset(tmp_path):
+  import numpy as np
+  import episode_digest
+  from evaluation import tables
+  from evaluation.behaviour import STRATEGIES
+  n = 400
+  far = np.arange(n) >= n // 2
+  x = np.where(far, 0.50, 0.26) + np.linspace(0, 0.04, n)  # two clusters, one per bin
+  # near targets: grabs that all succeed; far ones: punches, half of them succeed; one fault
+  strategy = np.where(far, STRATEGIES.index("punch"), STRATEGIES.index("grab"))
+  success = ~far | (np.arange(n) % 2 == 0)
+  fault = np.zeros(n, bool)
+  fault[0] = True
+  cols = {c: np.zeros(n) for c in tables.COLUMNS}
+  cols.update(episode=np.arange(n), target_x=x, strategy=strategy, success=success,
+              physics_fault=fault)
+  tables.write_parquet(cols, tmp_path / "episodes.parquet")
+  episode_digest.main(episode_digest.Args(str(tmp_path / "episodes.parquet"),
+                                          str(tmp_path / "d"), bins=2, keep=50))
+  rows = list(csv.DictReader(open(tmp_path / "d_by_x.csv")))
+  assert [int(r["episodes"]) for r in rows] == [199, 200]  # the faulty episode left out
+  near, far_row = rows
+  assert float(near["success_rate"]) == 1.0 and float(near["share_grab"]) == 1.0
+  assert float(far_row["success_rate"]) == 0.5 and float(far_row["success_share_punch"]) == 1.0
+  sub = tables.read_parquet(tmp_path / "d_episodes.parquet")
+  assert len(sub["episode"]) == 50 and len(set(sub["episode"])) == 50
+  assert set(sub["strategy"]) <= {"grab", "punch"}
+  with pytest.raises(SystemExit, match="does not exist"):
+    episode_digest.main(episode_digest.Args(str(tmp_path / "none.parquet"), str(tmp_path / "e")))
