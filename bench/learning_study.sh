@@ -8,12 +8,13 @@
 # (KEY=VALUE scene settings over the run's, e.g. finer physics; default none), SERIAL=1 trains
 # the settings one after the other (for wall-clock figures) instead of side by side.
 # TRAIN_TIMEOUT=S interrupts (Ctrl-C: it checkpoints) a training still running after S seconds
-# (default 0: none). EXPORT=1 adds each final policy (eval.py export, < 1 MB) to the archive,
+# (default 0: none). STUDY_DIR: the working folder (default $OUT/study; put it outside $OUT
+# where only a few files may come back). EXPORT=1 adds each final policy (eval.py export, < 1 MB) to the archive,
 # for sweeps elsewhere.
 set -uo pipefail
 out="${OUT:-bench_out}"
 runs="${RUNS:-/tmp/runs}"
-study="$out/study"
+study="${STUDY_DIR:-$out/study}"  # the working folder; $out gets only study.tgz if it lies elsewhere
 mkdir -p "$study" "$runs"
 export PYTHONUNBUFFERED=1 XLA_PYTHON_CLIENT_PREALLOCATE=false
 nvidia-smi --query-gpu=name,memory.total --format=csv,noheader > "$study/gpu.txt"
@@ -32,7 +33,7 @@ while read -r name args; do
   if [[ "${SERIAL:-0}" == 1 ]]; then train "$name" $args; else train "$name" $args & fi
 done < "$1"
 wait
-archive() { tar czf "$out/study.tgz" -C "$out" study; }  # after each stage: a cut call keeps it
+archive() { tar czf "$out/study.tgz" -C "$(dirname "$study")" "$(basename "$study")"; }  # after each stage: a cut call keeps it
 for name in "${names[@]}"; do
   cp "$runs/$name/metrics.csv" "$study/${name}_metrics.csv" 2>/dev/null
   cp "$runs/$name/config.json" "$study/${name}_config.json" 2>/dev/null

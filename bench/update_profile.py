@@ -1,0 +1,177 @@
+"""Where a gradient step's time goes, phase by phase, on a replay filled to capacity.
+
+  python bench/update_profile.py --env wall --backend native --batch-size 256 --n-batches 40
+  python bench/update_profile.py --env wall --backend mjx --num-envs 2048 --batch-size 8192 \
+      --n-batches 200 --buffer-size 10000000 --critic-layer-norm --json
+
+Each stage is one jitted scan of n_batches steps that does everything the stage before it did
+plus one more phase, so that no phase is timed apart from the work it feeds (XLA would drop or
+fuse it otherwise); a phase's cost is the difference between its stage and the one before:
+
+  sample   HER indices, relabelling and the gathers of the batch from the replay
+  target   + the normalised inputs and the critic target (target actor and critic on o')
+  critic   + the critic's forward and backward pass (its loss gradient)
+  actor    + the actor's loss gradient (actor forward, critic forward and backward to the
+             action, actor backward)
+  adam     + both Adam updates, i.e. the whole DDPGHER.update
+  polyak   + the target networks' update after every step (the default is every 10th)
+
+The yardstick is the multiply-adds of the networks' matrix products per sample (4 actor and 6
+critic passes' worth: target actor and critic forward, critic forward and backward, actor
+forward, critic forward and backward to the action, actor backward), as a rate in TFLOP/s.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import sys
+import time
+from pathlib import Path
+from typing import Annotated
+
+import jax
+import jax.numpy as jnp
+import tyro
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+import mjx_envs  # noqa: E402
+from agents import losses, replay  # noqa: E402
+from agents.config import AgentConfig  # noqa: E402
+from agents.training import DDPGHER  # noqa: E402
+from mjx_envs.config import parse_overrides  # noqa: E402
+
+STAGES = ("sample", "target", "critic", "actor", "adam", "polyak")
+
+
+@dataclasses.dataclass
+class Args:
+  env: str = "wall"
+  """Registered env name (sets the observation and goal sizes)."""
+  backend: str = "native"
+  """auto | mjx | warp | native (the env is not stepped: only its sizes and reward are used)."""
+  agent: Annotated[AgentConfig, tyro.conf.OmitArgPrefixes] = AgentConfig(num_test_envs=1)
+  """The learner's settings (train.py's flags: --batch-size, --n-batches, --buffer-size, ...)."""
+  seconds: float = 3.0
+  """Approximate measuring time per stage."""
+  json: bool = False
+  """Print one JSON object instead of a table."""
+  set: tuple[str, ...] = ()
+  """Env config overrides KEY=VALUE, as train.py's --env-set."""
+
+
+def matmul_macs_per_sample(agent: DDPGHER) -> int:
+  """Multiply-adds of one gradient step's matrix products per sample (the yardstick)."""
+  env, hidden = agent.env, tuple(agent.cfg.hidden)
+  def mlp(n_in, n_out):
+    widths = (n_in,) + hidden + (n_out,)
+    return sum(a * b for a, b in zip(widths[:-1], widths[1:]))
+  og = env.observation_size + env.goal_size
+  actor, critic = mlp(og, env.action_size), mlp(og + env.action_size, 1)
+  critics = 2 if agent.cfg.twin_critics else 1
+  # target actor + target critics forward; critics forward and backward (3 passes); actor
+  # forward; critic forward and backward to the action (2); actor backward (2)
+  return actor + critics * critic + 3 * critics * critic + actor + 2 * critic + 2 * actor
+
+
+def stage_fn(agent: DDPGHER, stage: str):
+  """One scan of n_batches steps doing the phases up to `stage`; returns what they compute."""
+  upto = STAGES.index(stage)
+  cfg = agent.cfg
+
+  def step(carry, key):
+    ts, acc = carry
+    if upto >= STAGES.index("adam"):
+      ts, m = agent.update(ts, key)
+      if upto >= STAGES.index("polyak"):
+        ts = agent.update_targets(ts)
+      return (ts, acc + m["critic_loss"] + m["actor_loss"]), None
+    batch = agent.sample(key, ts)
+    out = batch.r.sum() + batch.o.sum() + batch.o2.sum() + batch.g.sum() + batch.u.sum()
+    policy = agent.policy(ts)
+    if upto >= STAGES.index("target"):
+      out += losses.td_target(batch, policy.with_params(ts.target_actor_params),
+                              ts.target_critic_params, agent.critic, agent.target_rule).sum()
+    if upto >= STAGES.index("critic"):
+      (c_loss, _), c_grads = jax.value_and_grad(losses.critic_loss, has_aux=True)(
+          ts.critic_params, policy.with_params(ts.target_actor_params),
+          ts.target_critic_params, agent.critic, batch, agent.target_rule)
+      out += c_loss + sum(g.sum() for g in jax.tree.leaves(c_grads))
+    if upto >= STAGES.index("actor"):
+      a_loss, a_grads = jax.value_and_grad(losses.actor_loss)(
+          ts.actor_params, policy, losses.first_critic(ts.critic_params, cfg.twin_critics),
+          agent.critic, batch, cfg.action_l2, cfg.max_u)
+      out += a_loss + sum(g.sum() for g in jax.tree.leaves(a_grads))
+    return (ts, acc + out), None
+
+  def run(ts):
+    (ts, acc), _ = jax.lax.scan(step, (ts, jnp.float32(0)), jax.random.split(ts.key, cfg.n_batches))
+    return acc, ts.actor_params, ts.critic_params, ts.target_critic_params
+  return run
+
+
+def filled_state(agent: DDPGHER, ts):
+  """The state with its replay filled to capacity with random episodes (gathers then reach
+  the whole buffer, as in a long training run, not a cache-sized corner of it)."""
+  data = ts.replay.data
+  keys = jax.random.split(jax.random.PRNGKey(2), 4)
+  fill = jax.jit(lambda: replay.Episodes(
+      obs=jax.random.normal(keys[0], data.obs.shape), ag=jax.random.normal(keys[1], data.ag.shape),
+      g=jax.random.normal(keys[2], data.g.shape),
+      u=jax.random.uniform(keys[3], data.u.shape, minval=-1, maxval=1)))
+  cap = data.g.shape[0]
+  return ts.replace(replay=replay.ReplayState(fill(), jnp.zeros((), jnp.int32),
+                                              jnp.asarray(cap, jnp.int32)))
+
+
+def time_stage(fn, ts, seconds: float):
+  """(compile s, seconds per call) after one warm-up call."""
+  t0 = time.perf_counter()
+  compiled = jax.jit(fn).lower(ts).compile()
+  compile_s = time.perf_counter() - t0
+  jax.block_until_ready(compiled(ts))
+  n, t0 = 0, time.perf_counter()
+  while True:
+    jax.block_until_ready(compiled(ts))
+    n += 1
+    if time.perf_counter() - t0 >= seconds:
+      break
+  return compile_s, (time.perf_counter() - t0) / n
+
+
+def main(args: Args) -> dict:
+  env = mjx_envs.make(args.env, backend=args.backend, max_envs=args.agent.num_envs + 1,
+                      **parse_overrides(args.set))
+  agent = DDPGHER(env, args.agent)
+  ts = filled_state(agent, agent.init(jax.random.PRNGKey(0)))
+  n, b = args.agent.n_batches, args.agent.batch_size
+  macs = matmul_macs_per_sample(agent)
+  rows, before = [], 0.0
+  for stage in STAGES:
+    compile_s, t = time_stage(stage_fn(agent, stage), ts, args.seconds)
+    per_step = t / n
+    rows.append({"stage": stage, "ms_per_step": round(per_step * 1e3, 4),
+                 "phase_ms": round((per_step - before) * 1e3, 4), "compile_s": round(compile_s, 1)})
+    before = per_step
+  full = next(r for r in rows if r["stage"] == "adam")["ms_per_step"] / 1e3
+  result = {
+      "env": args.env, "device": jax.devices()[0].device_kind, "batch_size": b, "n_batches": n,
+      "replay_episodes": agent.capacity, "critic_layer_norm": args.agent.critic_layer_norm,
+      "macs_per_sample": macs, "grad_steps_per_s": round(1 / full, 1),
+      "samples_per_s": round(b / full, 1),
+      "matmul_tflops": round(2 * macs * b / full / 1e12, 3), "stages": rows}
+  if args.json:
+    print(json.dumps(result))
+  else:
+    for k, v in result.items():
+      if k != "stages":
+        print(f"{k:<20} {v}")
+    print(f"{'stage':<8} {'ms/step':>10} {'phase ms':>10} {'share':>7}")
+    for r in rows:
+      print(f"{r['stage']:<8} {r['ms_per_step']:>10.4f} {r['phase_ms']:>10.4f} "
+            f"{r['phase_ms'] / (full * 1e3):>7.2f}")
+  return result
+
+
+if __name__ == "__main__":
+  main(tyro.cli(Args))
