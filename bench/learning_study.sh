@@ -15,7 +15,7 @@ set -uo pipefail
 out="${OUT:-bench_out}"
 runs="${RUNS:-/tmp/runs}"
 study="${STUDY_DIR:-$out/study}"  # the working folder; $out gets only study.tgz if it lies elsewhere
-mkdir -p "$study" "$runs"
+mkdir -p "$out" "$study" "$runs"
 export PYTHONUNBUFFERED=1 XLA_PYTHON_CLIENT_PREALLOCATE=false
 nvidia-smi --query-gpu=name,memory.total --format=csv,noheader > "$study/gpu.txt"
 train() {  # NAME ARGS...: one run, its log ending with the whole command's seconds
