@@ -65,6 +65,13 @@ class AgentConfig:
   replay_retention: str = "fifo"
   """Which episodes a full replay overwrites: fifo (the oldest) or random (uniformly random
   ones, as baselines' buffer)."""
+  fused_update: bool = False
+  """One gradient step's network passes batched: the target and online actors as one stacked
+  pass, the target critic on o' and the critic on (o, u) and (o, pi) as another (fewer, larger
+  GPU kernels; the same losses and gradients)."""
+  update_unroll: int = 1
+  """Gradient steps per iteration of the cycle's update loop (XLA unrolls them: fewer loop
+  iterations, the same arithmetic)."""
   max_u: float = 1.0
   """Largest action component."""
   random_eps: float = 0.3
@@ -84,7 +91,7 @@ class AgentConfig:
         if isinstance(v, float) and not math.isfinite(v):
           raise ValueError(f"{name} must be finite, got {value}")
     for name in ("num_envs", "n_cycles", "n_batches", "batch_size", "buffer_size",
-                 "actor_update_every", "n_step"):
+                 "actor_update_every", "n_step", "update_unroll"):
       if getattr(self, name) < 1:
         raise ValueError(f"{name} must be at least 1, got {getattr(self, name)}")
     if self.num_test_envs is not None and self.num_test_envs < 0:
@@ -109,6 +116,8 @@ class AgentConfig:
       raise ValueError(f"batch_size={self.batch_size} is larger than "
                        f"buffer_size={self.buffer_size}")
     relabel_probability(self.replay_strategy, self.replay_k)  # an unknown strategy is refused
+    if self.fused_update and self.twin_critics:
+      raise ValueError("fused_update does not batch twin critics; use one of the two")
     if self.replay_retention not in RETENTIONS:
       raise ValueError(f"unknown replay_retention {self.replay_retention!r}; valid: "
                        f"{', '.join(RETENTIONS)}")

@@ -86,3 +86,34 @@ def actor_loss(actor_params, policy: Policy, critic_params, critic, batch: Trans
   pi = policy.act(batch.o, batch.g)
   q = critic.apply(critic_params, o, g, pi)
   return -jnp.mean(q) + action_l2 * jnp.mean(jnp.square(pi / max_u))
+
+
+def _stack(*trees):
+  return jax.tree.map(lambda *xs: jnp.stack(xs), *trees)
+
+
+def fused_losses(actor_params, critic_params, policy: Policy, target_actor_params,
+                 target_critic_params, critic, batch: Transitions, rule: TargetRule,
+                 action_l2: float, key=None):
+  """critic_loss + actor_loss of one critic with their network passes batched: the target
+  actor on o' and the actor on o as one stacked pass; the target critic on (o', u'), the
+  critic on (o, u) and, with its weights held, on (o, pi) as another. The gradient of the sum
+  is critic_loss's for the critic weights and actor_loss's for the actor weights. Returns
+  (sum, (critic loss, actor loss, Q(o, g, u)))."""
+  o, g = policy.inputs(batch.o, batch.g)
+  o2, _ = policy.inputs(batch.o2, batch.g)
+  u = jax.vmap(policy.actor.apply)(_stack(target_actor_params, actor_params),
+                                   jnp.stack([o2, o]), jnp.stack([g, g]))
+  u2, pi = jax.lax.stop_gradient(u[0]), u[1]
+  if rule.noise > 0:
+    bound = rule.noise_clip * rule.max_u
+    eps = jnp.clip(rule.noise * rule.max_u * jax.random.normal(key, u2.shape), -bound, bound)
+    u2 = jnp.clip(u2 + eps, -rule.max_u, rule.max_u)
+  held = jax.lax.stop_gradient(critic_params)
+  q_next, q, q_pi = jax.vmap(critic.apply)(
+      _stack(target_critic_params, critic_params, held), jnp.stack([o2, o, o]),
+      jnp.stack([g, g, g]), jnp.stack([u2, batch.u, pi]))
+  y = jax.lax.stop_gradient(critic_target(batch.r, q_next, rule.gamma, batch.discount))
+  c_loss = jnp.mean(jnp.square(y - q))
+  a_loss = -jnp.mean(q_pi) + action_l2 * jnp.mean(jnp.square(pi / rule.max_u))
+  return c_loss + a_loss, (c_loss, a_loss, q)

@@ -128,6 +128,8 @@ class DDPGHER:
       k_noise = None
     batch = self.sample(key, ts)
     policy = self.policy(ts)
+    if cfg.fused_update:
+      return self._fused_update(ts, batch, policy, k_noise)
     (c_loss, q), c_grads = jax.value_and_grad(losses.critic_loss, has_aux=True)(
         ts.critic_params, policy.with_params(ts.target_actor_params), ts.target_critic_params,
         self.critic, batch, self.target_rule, k_noise)
@@ -149,6 +151,30 @@ class DDPGHER:
     else:
       actor_params, actor_opt, a_loss = jax.lax.cond(
           ts.grad_steps % cfg.actor_update_every == 0, actor_step, actor_held, ts)
+    c_upd, critic_opt = self.critic_tx.update(c_grads, ts.critic_opt, ts.critic_params)
+    ts = ts.replace(critic_params=optax.apply_updates(ts.critic_params, c_upd),
+                    actor_params=actor_params, critic_opt=critic_opt, actor_opt=actor_opt,
+                    grad_steps=ts.grad_steps + 1)
+    return ts, {"critic_loss": c_loss, "actor_loss": a_loss, "q_mean": q.mean()}
+
+  def _fused_update(self, ts: TrainingState, batch, policy, k_noise):
+    """update() with the networks' passes batched (losses.fused_losses)."""
+    cfg = self.cfg
+    (_, (c_loss, a_loss, q)), (a_grads, c_grads) = jax.value_and_grad(
+        losses.fused_losses, argnums=(0, 1), has_aux=True)(
+            ts.actor_params, ts.critic_params, policy, ts.target_actor_params,
+            ts.target_critic_params, self.critic, batch, self.target_rule, cfg.action_l2, k_noise)
+
+    def actor_step(ts):
+      a_upd, actor_opt = self.actor_tx.update(a_grads, ts.actor_opt, ts.actor_params)
+      return optax.apply_updates(ts.actor_params, a_upd), actor_opt
+
+    if cfg.actor_update_every == 1:
+      actor_params, actor_opt = actor_step(ts)
+    else:
+      actor_params, actor_opt = jax.lax.cond(
+          ts.grad_steps % cfg.actor_update_every == 0, actor_step,
+          lambda ts: (ts.actor_params, ts.actor_opt), ts)
     c_upd, critic_opt = self.critic_tx.update(c_grads, ts.critic_opt, ts.critic_params)
     ts = ts.replace(critic_params=optax.apply_updates(ts.critic_params, c_upd),
                     actor_params=actor_params, critic_opt=critic_opt, actor_opt=actor_opt,
@@ -202,7 +228,8 @@ class DDPGHER:
       ts = jax.lax.cond(ts.grad_steps % every == 0, self.update_targets, lambda s: s, ts)
       return ts, m
 
-    ts, upd_metrics = jax.lax.scan(step, ts, jax.random.split(k_upd, cfg.n_batches))
+    ts, upd_metrics = jax.lax.scan(step, ts, jax.random.split(k_upd, cfg.n_batches),
+                                   unroll=cfg.update_unroll)
     metrics = {k: v.mean() for k, v in upd_metrics.items()}
     metrics["train_success"] = stats.clean_mean(stats.success)
     metrics["train_return"] = stats.clean_mean(stats.ret)

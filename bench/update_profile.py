@@ -58,6 +58,9 @@ class Args:
   """Print one JSON object instead of a table."""
   set: tuple[str, ...] = ()
   """Env config overrides KEY=VALUE, as train.py's --env-set."""
+  stages: tuple[str, ...] = STAGES
+  """The stages to time (adam among them: the whole gradient step; --stages adam times it
+  alone). A phase is the difference to the stage timed before it."""
 
 
 def matmul_macs_per_sample(agent: DDPGHER) -> int:
@@ -105,7 +108,8 @@ def stage_fn(agent: DDPGHER, stage: str):
     return (ts, acc + out), None
 
   def run(ts):
-    (ts, acc), _ = jax.lax.scan(step, (ts, jnp.float32(0)), jax.random.split(ts.key, cfg.n_batches))
+    (ts, acc), _ = jax.lax.scan(step, (ts, jnp.float32(0)), jax.random.split(ts.key, cfg.n_batches),
+                                unroll=cfg.update_unroll)
     return acc, ts.actor_params, ts.critic_params, ts.target_critic_params
   return run
 
@@ -146,8 +150,12 @@ def main(args: Args) -> dict:
   ts = filled_state(agent, agent.init(jax.random.PRNGKey(0)))
   n, b = args.agent.n_batches, args.agent.batch_size
   macs = matmul_macs_per_sample(agent)
+  unknown = set(args.stages) - set(STAGES)
+  if unknown or "adam" not in args.stages:
+    raise SystemExit(f"update_profile: --stages must include adam and be among {STAGES}, got "
+                     f"{args.stages}")
   rows, before = [], 0.0
-  for stage in STAGES:
+  for stage in (s for s in STAGES if s in args.stages):
     compile_s, t = time_stage(stage_fn(agent, stage), ts, args.seconds)
     per_step = t / n
     rows.append({"stage": stage, "ms_per_step": round(per_step * 1e3, 4),
@@ -157,6 +165,7 @@ def main(args: Args) -> dict:
   result = {
       "env": args.env, "device": jax.devices()[0].device_kind, "batch_size": b, "n_batches": n,
       "replay_episodes": agent.capacity, "critic_layer_norm": args.agent.critic_layer_norm,
+      "fused_update": args.agent.fused_update, "update_unroll": args.agent.update_unroll,
       "macs_per_sample": macs, "grad_steps_per_s": round(1 / full, 1),
       "samples_per_s": round(b / full, 1),
       "matmul_tflops": round(2 * macs * b / full / 1e12, 3), "stages": rows}

@@ -301,3 +301,27 @@ def test_train_with_every_recipe_option_runs_and_resumes(tmp_path):
   assert train.main(tiny_args(cut, total_steps=200, **options)) == 0
   assert train.main(tiny_args(cut, total_steps=400, resume=True, **options)) == 0
   assert metric_rows(cut) == rows
+
+
+@pytest.mark.parametrize("settings", [{}, {"target_noise": 0.2, "actor_update_every": 2,
+                                          "critic_layer_norm": True}])
+def test_fused_update_takes_the_same_gradient_step(settings):
+  plain, ts = _probe_agent(**settings)
+  fused, _ = _probe_agent(fused_update=True, **settings)
+  a, b = ts, ts
+  for i in range(3):
+    a, m_a = jax.jit(plain.update)(a, jax.random.PRNGKey(i))
+    b, m_b = jax.jit(fused.update)(b, jax.random.PRNGKey(i))
+    for k in m_a:
+      assert float(m_b[k]) == pytest.approx(float(m_a[k]), rel=1e-5, abs=1e-6), k
+  for name in ("actor_params", "critic_params", "actor_opt", "critic_opt"):
+    for x, y in zip(jax.tree.leaves(getattr(a, name)), jax.tree.leaves(getattr(b, name))):
+      np.testing.assert_allclose(x, y, rtol=1e-4, atol=1e-6, err_msg=name)
+  moved = [float(jnp.abs(x - y).sum()) for x, y in
+           zip(jax.tree.leaves(b.actor_params), jax.tree.leaves(ts.actor_params))]
+  assert sum(moved) > 0  # the fused step does move the actor
+
+
+def test_fused_update_refuses_twin_critics():
+  with pytest.raises(ValueError, match="fused_update does not batch twin critics"):
+    AgentConfig(fused_update=True, twin_critics=True)
