@@ -141,3 +141,25 @@ def test_episode_digest_bins_target_x_and_keeps_a_subset(tmp_path):
   assert set(sub["strategy"]) <= {"grab", "punch"}
   with pytest.raises(SystemExit, match="does not exist"):
     episode_digest.main(episode_digest.Args(str(tmp_path / "none.parquet"), str(tmp_path / "e")))
+
+
+def test_plot_curves_draws_each_run_and_refuses_bad_input(tmp_path):
+  import numpy as np
+  import plot_curves
+  np.testing.assert_allclose(plot_curves.rolling(np.array([1.0, 3.0, 5.0, 7.0]), 2),
+                             [1.0, 2.0, 4.0, 6.0])
+  for name, scale in (("a", 1.0), ("b", 0.5)):
+    with open(tmp_path / f"{name}.csv", "w") as f:
+      f.write("epoch,env_steps,wall_time,test_success\n")
+      f.writelines(f"{i},{i * 1000},{i * 2.0 / scale},{scale * i / 10}\n" for i in range(1, 11))
+  out = tmp_path / "c.png"
+  plot_curves.main(plot_curves.Args((f"fast={tmp_path / 'a.csv'}", f"slow={tmp_path / 'b.csv'}"),
+                                    out=str(out), smooth=3, title="t"))
+  assert out.stat().st_size > 5000
+  with pytest.raises(SystemExit, match="not LABEL=PATH"):
+    plot_curves.main(plot_curves.Args((str(tmp_path / "a.csv"),), out=str(out)))
+  with pytest.raises(SystemExit, match="no such metrics file"):
+    plot_curves.main(plot_curves.Args(("x=missing.csv",), out=str(out)))
+  with pytest.raises(SystemExit, match="no column 'share_punch'"):
+    plot_curves.main(plot_curves.Args((f"a={tmp_path / 'a.csv'}",), out=str(out),
+                                      column="share_punch"))
