@@ -158,15 +158,24 @@ BACKEND_DEFAULTS = {"mjx": GPU_DEFAULTS, "warp": GPU_DEFAULTS, "native": NATIVE_
 # 19 x 256), a 1M-transition buffer per worker, targets updated once per cycle.
 PAPER_PRESET = AgentConfig(num_envs=38, n_cycles=50, n_batches=40, batch_size=19 * 256,
                            buffer_size=19_000_000, target_update_every=0)
-PRESETS = ("default", "paper")
+# The best success per env step measured on Wall (2-core CPU study, 2026-12-15, RESULTS.md):
+# 16 envs a cycle and 64 x 256 gradient steps (17 samples per stored transition), a
+# layer-normed critic; the same on any backend (slow per second on a GPU).
+SAMPLE_EFFICIENT = AgentConfig(num_envs=16, num_test_envs=40, n_cycles=20, n_batches=64,
+                               batch_size=256, buffer_size=1_000_000, target_update_every=0,
+                               critic_layer_norm=True)
+PRESETS = ("default", "paper", "sample_efficient")
 
 
 def preset(name: str, backend: str) -> AgentConfig:
-  """The settings a run starts from: `paper`, or `default` (the backend's)."""
+  """The settings a run starts from: `paper`, `sample_efficient`, or `default` (the
+  backend's)."""
   if name not in PRESETS:
     raise ValueError(f"unknown preset {name!r}; valid: {', '.join(PRESETS)}")
   if name == "paper":
     return PAPER_PRESET
+  if name == "sample_efficient":
+    return SAMPLE_EFFICIENT
   if backend not in BACKEND_DEFAULTS:
     raise ValueError(f"unknown backend {backend!r}; valid: {', '.join(BACKEND_DEFAULTS)}")
   return BACKEND_DEFAULTS[backend]

@@ -29,8 +29,10 @@ class TrainArgs:
   """Physics backend: auto (native on a CPU; warp on one GPU, mjx on several or without
   warp-lang), mjx, warp (MuJoCo Warp through MJX, one GPU) or native."""
   preset: str = "default"
-  """Settings left unset come from: default (the backend's defaults, README) or paper (the
-  published baselines HER setup: 38 envs, 50 x 40 gradient steps per epoch, batch 19 x 256)."""
+  """Settings left unset come from: default (the backend's defaults, README), paper (the
+  published baselines HER setup: 38 envs, 50 x 40 gradient steps per epoch, batch 19 x 256) or
+  sample_efficient (the best success per env step measured: 16 envs, 64 x 256 gradient steps
+  per cycle, critic layer norm)."""
   env_set: tuple[str, ...] = ()
   """Env config overrides KEY=VALUE (mjx_envs.config.TaskConfig fields), e.g.
   --env-set box_solref="(0.02,0.25)" n_substeps=6; saved with the run, used by eval.py."""

@@ -325,3 +325,16 @@ def test_fused_update_takes_the_same_gradient_step(settings):
 def test_fused_update_refuses_twin_critics():
   with pytest.raises(ValueError, match="fused_update does not batch twin critics"):
     AgentConfig(fused_update=True, twin_critics=True)
+
+
+def test_presets_start_the_cli_and_a_flag_still_overrides_them(tmp_path):
+  import train
+  from agents.config import GPU_DEFAULTS, SAMPLE_EFFICIENT, preset
+  base = ["--env", "wall", "--backend", "native", "--out", str(tmp_path / "r")]
+  args = train.parse_args(base + ["--preset", "sample_efficient", "--n-batches", "8"])
+  assert args.agent == SAMPLE_EFFICIENT.replace(n_batches=8)
+  assert preset("default", "warp") == GPU_DEFAULTS and GPU_DEFAULTS.critic_layer_norm
+  assert (GPU_DEFAULTS.num_envs, GPU_DEFAULTS.n_batches, GPU_DEFAULTS.batch_size) == \
+      (2048, 1000, 8192)
+  with pytest.raises(ValueError, match="unknown preset"):
+    preset("fastest", "native")
