@@ -30,6 +30,7 @@ from agents.config import AgentConfig  # noqa: E402
 from agents.rollout import rollout  # noqa: E402
 from agents.training import DDPGHER  # noqa: E402
 from env_throughput import rollout_fn  # noqa: E402
+from update_profile import matmul_macs_per_sample  # noqa: E402
 from mjx_envs.config import parse_overrides  # noqa: E402
 
 
@@ -49,7 +50,11 @@ class Args:
   """Env config overrides KEY=VALUE, as train.py's --env-set."""
   update_only: bool = False
   """Time only the gradient steps, on a replay of random episodes (no env program to compile):
-  grad_steps_per_s, samples_per_s, compile_s (of the n_batches steps), peak memory."""
+  grad_steps_per_s, samples_per_s, compile_s (of the n_batches steps), peak memory, and the
+  networks' matrix products as TFLOP/s and as a share of --peak-tflops."""
+  peak_tflops: float | None = None
+  """The device's dense float32 matrix rate in TFLOP/s that --update-only's share is of
+  (default: PEAK_TFLOPS for a known GPU, e.g. an H100's TF32 rate; none on a CPU)."""
 
 
 def timed(fn, *args, seconds: float):
@@ -76,6 +81,11 @@ def updates_fn(agent, n_batches: int):
   return updates
 
 
+# Dense TF32 tensor-core rates (TFLOP/s) by device kind: XLA runs float32 matrix products on
+# them by default on these GPUs.
+PEAK_TFLOPS = {"NVIDIA H100 80GB HBM3": 494.7, "NVIDIA H200": 494.7}
+
+
 def update_only(agent, ts, args: Args) -> dict:
   env, T = agent.env, agent.env.episode_length
   n = min(agent.capacity, max(args.agent.num_envs, args.agent.batch_size // T + 1))
@@ -88,8 +98,14 @@ def update_only(agent, ts, args: Args) -> dict:
   ts = ts.replace(replay=replay.insert(ts.replay, episodes))
   compile_s, t_update = timed(updates_fn(agent, args.agent.n_batches), ts, seconds=args.seconds)
   stats = jax.devices()[0].memory_stats() or {}
+  kind = jax.devices()[0].device_kind
+  tflops = 2 * matmul_macs_per_sample(agent) * args.agent.batch_size * \
+      args.agent.n_batches / t_update / 1e12
+  peak = args.peak_tflops or PEAK_TFLOPS.get(kind)
   return {
-      "env": args.env, "backend": env.backend, "device": jax.devices()[0].device_kind,
+      "env": args.env, "backend": env.backend, "device": kind,
+      "matmul_tflops": round(tflops, 4),
+      "flop_share": round(tflops / peak, 4) if peak else None,
       "num_envs": args.agent.num_envs, "batch_size": args.agent.batch_size,
       "n_batches": args.agent.n_batches,
       "compile_s": round(compile_s, 2), "collect_env_steps_per_s": None,

@@ -48,6 +48,36 @@ def test_train_throughput_update_only_times_the_gradient_steps(capsys):
   assert out["grad_steps_per_s"] > 0
   assert out["samples_per_s"] == pytest.approx(out["grad_steps_per_s"] * 16, rel=0.01)
   assert out["collect_env_steps_per_s"] is None and out["end_to_end_env_steps_per_s"] is None
+  assert out["flop_share"] is None  # no known peak for a CPU
+  train_throughput.main(train_throughput.Args(
+      env="reach", backend="native", seconds=0.05, json=True, update_only=True, agent=TINY_AGENT,
+      set=("n_substeps=5",), peak_tflops=0.5))
+  out = json.loads(capsys.readouterr().out)
+  assert out["flop_share"] == pytest.approx(out["matmul_tflops"] / 0.5, rel=0.01, abs=1e-4)
+
+
+def test_update_profile_times_each_stage_against_the_matmul_yardstick(capsys):
+  import update_profile
+  from agents.training import DDPGHER
+  from bench.scripted import native_env
+  env = native_env("reach")
+  # reach: observation 10, goal 3, action 4; hidden 256 x 3 (the default)
+  agent = DDPGHER(env, TINY_AGENT)
+  mlp = lambda n_in, n_out: n_in * 256 + 2 * 256 * 256 + 256 * n_out
+  actor, critic = mlp(13, 4), mlp(17, 1)
+  assert update_profile.matmul_macs_per_sample(agent) == 4 * actor + 6 * critic
+  out = update_profile.main(update_profile.Args(env="reach", backend="native", agent=TINY_AGENT,
+                                                seconds=0.05, json=True))
+  printed = json.loads(capsys.readouterr().out)
+  assert [r["stage"] for r in printed["stages"]] == list(update_profile.STAGES)
+  assert printed["samples_per_s"] == pytest.approx(printed["grad_steps_per_s"] * 16, rel=0.01)
+  assert out["replay_episodes"] == agent.capacity
+  only = update_profile.main(update_profile.Args(env="reach", backend="native",
+                                                 agent=TINY_AGENT, seconds=0.05, json=True,
+                                                 stages=("adam",)))
+  assert [r["stage"] for r in only["stages"]] == ["adam"]
+  with pytest.raises(SystemExit, match="must include adam"):
+    update_profile.main(update_profile.Args(env="reach", agent=TINY_AGENT, stages=("sample",)))
 
 
 def test_physics_phases_times_only_what_a_stage_computes():
