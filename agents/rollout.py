@@ -15,14 +15,15 @@ from evaluation.behaviour import STRATEGIES, episode_summary
 from mjx_envs.readout import INFO_KEYS as BEHAVIOUR_FLAGS
 
 
-def strategy_metrics(stats: RolloutStats) -> dict:
-  """share_S: the share of the episodes (without a physics fault) whose strategy is S;
-  success_S: the share that succeeded with S (they add up to the success rate)."""
+def strategy_sums(stats: RolloutStats) -> dict:
+  """Over the episodes without a physics fault: share_S, the number whose strategy is S;
+  success_S, the number that succeeded with S. Divided by the clean episodes they are the
+  shares (success_S add up to the success rate)."""
   out = {}
   for code, name in enumerate(STRATEGIES):
     is_s = (stats.strategy == code).astype(jnp.float32)
-    out[f"share_{name}"] = stats.clean_mean(is_s)
-    out[f"success_{name}"] = stats.clean_mean(is_s * stats.success)
+    out[f"share_{name}"] = stats.clean_sum(is_s)
+    out[f"success_{name}"] = stats.clean_sum(is_s * stats.success)
   return out
 
 
@@ -44,10 +45,19 @@ class RolloutStats:
   fault: jax.Array    # (n,) bool: a physics fault in the episode (kept out of the means)
   strategy: jax.Array  # (n,) int32: code of evaluation.behaviour.STRATEGIES (-1: no box)
 
+  def clean_sum(self, x):
+    """Sum of x over the episodes without a physics fault."""
+    return jnp.where(~self.fault, x, 0.0).sum()
+
+  def n_clean(self):
+    """The number of episodes without a physics fault."""
+    return (~self.fault).sum()
+
   def clean_mean(self, x):
-    """Mean of x over the episodes without a physics fault (0 if there are none)."""
-    clean = ~self.fault
-    return jnp.where(clean, x, 0.0).sum() / jnp.maximum(clean.sum(), 1)
+    """Mean of x over the episodes without a physics fault (NaN if there are none: no
+    measurement, never a flattering 0)."""
+    n = self.n_clean()
+    return jnp.where(n > 0, self.clean_sum(x) / jnp.maximum(n, 1), jnp.nan)
 
 
 def exploration_actions(key, u, noise_std, random_eps, cfg: AgentConfig):

@@ -13,12 +13,17 @@ from agents import her, losses, normalizer, replay, sharding
 from agents.config import AgentConfig
 from agents.networks import Actor, Critic
 from agents.policy import Policy
-from agents.rollout import rollout, strategy_metrics
+from agents.rollout import rollout, strategy_sums
 
 
 REPLAY_ALIGN = 8
-# epoch metrics that are counts over its cycles (the others are the cycles' means)
-SUMMED_METRICS = ("physics_faults",)
+# cycle metrics summed over the clean episodes of the exploration (train_*) and the test
+# episodes (the others); an epoch divides their sums by its clean episodes of that kind
+TRAIN_SUMS = ("train_success", "train_return")
+# the gradient steps' losses: the cycles' means, over the cycles that had a replay to learn from
+LOSSES = ("critic_loss", "actor_loss", "q_mean")
+# counts over the epoch's cycles
+COUNTS = ("physics_faults", "train_episodes", "test_episodes", "learned_cycles")
 
 
 @struct.dataclass
@@ -41,6 +46,11 @@ def optimizer(lr: float, max_grad_norm: float) -> optax.GradientTransformation:
   """Adam, after clipping the gradient to max_grad_norm (global norm) where it is > 0."""
   adam = optax.adam(lr)
   return optax.chain(optax.clip_by_global_norm(max_grad_norm), adam) if max_grad_norm else adam
+
+
+def mean_over(values, n):
+  """values' sum over n (a count), NaN where n is 0."""
+  return jnp.where(n > 0, values.sum() / jnp.maximum(n, 1), jnp.nan)
 
 
 class DDPGHER:
@@ -204,14 +214,18 @@ class DDPGHER:
 
     ts, upd_metrics = jax.lax.scan(step, ts, jax.random.split(k_upd, cfg.n_batches))
     metrics = {k: v.mean() for k, v in upd_metrics.items()}
-    metrics["train_success"] = stats.clean_mean(stats.success)
-    metrics["train_return"] = stats.clean_mean(stats.ret)
+    # sums and counts: the epoch divides once, so that every clean episode weighs the same
+    metrics["learned_cycles"] = (ts.replay.size > 0).astype(jnp.int32)
+    metrics["train_success"] = stats.clean_sum(stats.success)
+    metrics["train_return"] = stats.clean_sum(stats.ret)
+    metrics["train_episodes"] = stats.n_clean()
     metrics["physics_faults"] = stats.fault.sum() + test_stats.fault.sum()
     if self.test_envs_per_cycle:
-      metrics["test_success"] = test_stats.clean_mean(test_stats.success)
-      metrics["test_return"] = test_stats.clean_mean(test_stats.ret)
+      metrics["test_success"] = test_stats.clean_sum(test_stats.success)
+      metrics["test_return"] = test_stats.clean_sum(test_stats.ret)
+      metrics["test_episodes"] = test_stats.n_clean()
       if getattr(getattr(self.env, "config", None), "has_object", False):
-        metrics.update(strategy_metrics(test_stats))
+        metrics.update(strategy_sums(test_stats))
     return ts, metrics
 
   def params_finite(self, ts: TrainingState):
@@ -220,14 +234,23 @@ class DDPGHER:
     return jnp.all(jnp.stack([jnp.isfinite(x).all() for x in jax.tree.leaves(nets)]))
 
   def epoch(self, ts: TrainingState):
-    """n_cycles cycles as one scan; metrics are the cycles' means. test_success and
-    test_return are those of the num_test_envs deterministic episodes spread over the cycles
-    (each with the policy at the start of its cycle)."""
+    """n_cycles cycles as one scan. Success, return and strategy shares are means over the
+    epoch's episodes without a physics fault (test_*: the num_test_envs deterministic
+    episodes spread over the cycles, each with the policy at the start of its cycle), NaN
+    where there is none; the losses are the means of the cycles that had episodes to learn
+    from (NaN where none had); physics_faults counts the faulty episodes."""
     self.trace_count += 1
     ts, cycle_metrics = jax.lax.scan(lambda s, _: self.cycle(s), ts, None,
                                      length=self.cfg.n_cycles)
-    metrics = {k: v.sum() if k in SUMMED_METRICS else v.mean()
-               for k, v in cycle_metrics.items()}
+    totals = {k: v.sum() for k, v in cycle_metrics.items() if k not in LOSSES}
+    metrics = {k: totals[k] for k in COUNTS if k in totals}
+    learned = cycle_metrics["learned_cycles"]
+    for k in LOSSES:
+      metrics[k] = mean_over(cycle_metrics[k] * learned, learned.sum())
+    for k, total in totals.items():
+      if k not in COUNTS:
+        n = totals["train_episodes" if k in TRAIN_SUMS else "test_episodes"]
+        metrics[k] = mean_over(total, n)
     metrics["params_finite"] = self.params_finite(ts)
     return ts, metrics
 
