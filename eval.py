@@ -46,6 +46,9 @@ class EvalArgs:
   """Scene or physics settings KEY=VALUE applied over the run's own (TaskConfig fields: e.g.
   physics_timestep=0.002 n_substeps=23 solver_iterations=50 box_solref="(0.02,0.25)"), to ask
   whether the policy's skill survives other physics; written to eval_settings.json."""
+  allow_unverified: bool = False
+  """Evaluate a checkpoint without readable checksums (sha256sums.json) instead of passing over
+  it; eval_settings.json records that the weights were unverified."""
 
 
 @dataclasses.dataclass
@@ -98,11 +101,12 @@ def load_run(run_dir: Path, backend: str, mesh=None, max_envs: int = 0, env_set=
     raise EvalError(str(e)) from None
 
 
-def load_policy(run_dir: Path, backend: str, mesh=None, max_envs: int = 0, env_set=()):
+def load_policy(run_dir: Path, backend: str, mesh=None, max_envs: int = 0, env_set=(),
+                allow_unverified: bool = False):
   """evaluation.runs.load_policy (a run or an exported policy), its errors as EvalError."""
   from evaluation import runs
   try:
-    return runs.load_policy(run_dir, backend, mesh, max_envs, env_set)
+    return runs.load_policy(run_dir, backend, mesh, max_envs, env_set, allow_unverified)
   except runs.RunError as e:
     raise EvalError(str(e)) from None
 
@@ -166,12 +170,15 @@ def evaluate(args: EvalArgs) -> int:
   if backend == "warp" and mesh is not None:
     raise EvalError("the warp backend runs on one device (--devices 1)")
   chunk = args.chunk or (8192 if backend in ("mjx", "warp") else 512)
-  env, policy, epoch, env_steps = load_policy(run_dir, backend, mesh,
-                                              max_envs=min(chunk, args.episodes),
-                                              env_set=args.env_set)
+  env, policy, epoch, env_steps, verified = load_policy(
+      run_dir, backend, mesh, max_envs=min(chunk, args.episodes), env_set=args.env_set,
+      allow_unverified=args.allow_unverified)
   out = Path(args.out) if args.out else run_dir / "eval"
-  (out / "figures").mkdir(parents=True, exist_ok=True)
-  write_settings(out / "eval_settings.json", run_dir, env, epoch, args, env_steps)
+  try:
+    (out / "figures").mkdir(parents=True, exist_ok=True)
+    write_settings(out / "eval_settings.json", run_dir, env, epoch, args, env_steps, verified)
+  except OSError as e:  # before the sweep's compile
+    raise EvalError(f"cannot write the eval output to {out} ({e.strerror or e})") from None
   record = min(args.record_steps, args.episodes)
   print(f"eval {env.name} (epoch {epoch}) on {env.backend}: {args.episodes:,} episodes in "
         f"chunks of {min(chunk, args.episodes)} -> {out}", file=sys.stderr)
@@ -214,17 +221,26 @@ def evaluate(args: EvalArgs) -> int:
     picks = (pick_panel_episodes(records, episodes, n) if args.render_kinds else
              [(i, "") for i in range(n)])
     render_videos(env, records, picks[:args.render], out / "videos")
-  for r in rows:
+  if faults.all():
+    print(f"  every one of the {len(faults):,} episodes had a physics fault: no success rate "
+          "or return to report", file=sys.stderr)
+    return 0
+  for r in rows[:-1]:
+    if not r["episodes"]:
+      print(f"  {r['strategy']:<6} {0:>8} episodes", file=sys.stderr)
+      continue
     print(f"  {r['strategy']:<6} {r['episodes']:>8} episodes  share {r['share']:.3f}  "
           f"success {r['success_rate']:.3f}  return {r['mean_return']:.1f}", file=sys.stderr)
   return 0
 
 
 def write_settings(path: Path, run_dir: Path, env, epoch: int, args: EvalArgs,
-                   env_steps: int) -> None:
-  """What the sweep ran: the run, its checkpoint, the backend, the env step whose target
-  region it sampled, and every scene setting (the run's, with --env-set over them)."""
-  settings = {"run_dir": str(run_dir), "epoch": epoch, "backend": env.backend,
+                   env_steps: int, verified: bool = True) -> None:
+  """What the sweep ran: the run, its checkpoint (and whether its checksums verified it), the
+  backend, the env step whose target region it sampled, and every scene setting (the run's,
+  with --env-set over them)."""
+  settings = {"run_dir": str(run_dir), "epoch": epoch, "weights_verified": verified,
+              "backend": env.backend,
               "target_region_at_env_step": env_steps,
               "episodes": args.episodes, "seed": args.seed, "env": env.name,
               "env_set": list(args.env_set), "task_config": dataclasses.asdict(env.config)}
@@ -251,14 +267,14 @@ def render_videos(env, records, picks, out: Path) -> None:
 
 def compare(args: CompareArgs) -> int:
   from evaluation import figures, tables
-  runs = [Path(r) for r in args.run_dirs]
+  runs = distinct_runs(args.run_dirs)
   for r in runs:
     if not (r / "metrics.csv").exists():
       raise EvalError(f"{r} has no metrics.csv")
-  import csv
-  for r in runs:
-    with (r / "metrics.csv").open() as f:
-      columns = next(csv.reader(f), [])
+    try:
+      columns = tables.read_metrics(r / "metrics.csv")
+    except tables.MetricsError as e:
+      raise EvalError(str(e)) from None
     if args.column not in columns:
       raise EvalError(f"--column {args.column!r} is not in {r / 'metrics.csv'}; its columns: "
                       f"{', '.join(columns)}")
@@ -273,14 +289,32 @@ def compare(args: CompareArgs) -> int:
   return 0
 
 
+def distinct_runs(run_dirs) -> list[Path]:
+  """The run directories, refused in one line where one is given twice (by any path): a run
+  counted twice would pass as two seeds."""
+  seen = {}
+  for r in map(Path, run_dirs):
+    key = r.resolve()
+    if key in seen:
+      raise EvalError(f"{r} is given twice (as {seen[key]} too); give each run once")
+    seen[key] = r
+  return list(seen.values())
+
+
 def claims(args: ClaimsArgs) -> int:
   """The paper's claims C1-C8, each measured and judged (evaluation/claims.py)."""
+  from agents.run_config import ConfigError
   from evaluation import claims as paper_claims
-  for r in map(Path, args.run_dirs):
+  from evaluation.tables import MetricsError
+  runs = distinct_runs(args.run_dirs)
+  for r in runs:
     for name in ("config.json", "metrics.csv"):
       if not (r / name).exists():
         raise EvalError(f"{r} has no {name}")
-  found = paper_claims.check(paper_claims.load_runs(args.run_dirs, args.eval_dir))
+  try:
+    found = paper_claims.check(paper_claims.load_runs(runs, args.eval_dir))
+  except (ConfigError, MetricsError) as e:
+    raise EvalError(str(e)) from None
   print(paper_claims.format_table(found))
   paper_claims.write_csv(found, Path(args.out))
   print(f"wrote {args.out}", file=sys.stderr)

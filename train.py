@@ -9,7 +9,11 @@ from __future__ import annotations
 
 import sys
 
-from agents.train_run import TrainArgs, main, parse_args  # noqa: F401  (TrainArgs: the arguments)
+if __name__ == "__main__":  # a Ctrl-C during JAX's start-up below is a stop request too
+  from agents.stop import install_stop
+  install_stop()
+
+from agents.train_run import TrainArgs, cli, main, parse_args  # noqa: E402, F401
 
 if __name__ == "__main__":
-  sys.exit(main(parse_args(sys.argv[1:])))
+  sys.exit(cli(sys.argv[1:]))

@@ -3,7 +3,9 @@ verified by the SHA-256 of its files.
 
 After orbax has written a checkpoint, `sha256sums.json` beside its files records the size and
 digest of each. A restore checks them first: a damaged or truncated checkpoint is reported in
-one line naming the file, and the previous checkpoint is tried instead.
+one line naming the file, and the previous checkpoint is tried instead. A checkpoint without
+readable sums is unverified and passed over too, unless the caller allows unverified weights.
+Entries of checkpoints/ that are not complete checkpoints (no orbax metadata) are ignored.
 """
 
 from __future__ import annotations
@@ -11,12 +13,17 @@ from __future__ import annotations
 import hashlib
 import json
 import sys
+import time
 from pathlib import Path
 
 import jax
 import orbax.checkpoint as ocp
 
 SUMS_FILE = "sha256sums.json"
+# written by orbax once a checkpoint's files are complete (the step folder is renamed into
+# place with it)
+METADATA_FILE = "_CHECKPOINT_METADATA"
+ITEM = "default"  # the item name CheckpointManager gives a single StandardSave
 
 
 class CheckpointError(Exception):
@@ -49,20 +56,26 @@ def write_sums(step_dir: Path) -> None:
   tmp.replace(step_dir / SUMS_FILE)  # atomic: a sums file is whole or absent
 
 
-UNVERIFIED = "unverified"
+def unverified_reason(step_dir: Path) -> str | None:
+  """Why the checkpoint cannot be verified (its sums are absent, unreadable or malformed: written
+  before checksums, cut off between orbax's commit and the sums, or edited), None if it can."""
+  sums_path = step_dir / SUMS_FILE
+  try:
+    sums = json.loads(sums_path.read_text())
+  except FileNotFoundError:
+    return f"it has no {SUMS_FILE}"
+  except (OSError, ValueError) as e:
+    return f"its {SUMS_FILE} is unreadable ({type(e).__name__})"
+  well_formed = isinstance(sums, dict) and sums and all(
+      isinstance(v, dict) and isinstance(v.get("size"), int) and isinstance(v.get("sha256"), str)
+      for v in sums.values())
+  return None if well_formed else f"its {SUMS_FILE} is malformed"
 
 
 def verify(step_dir: Path) -> str | None:
-  """None if every file of the checkpoint matches its recorded size and digest, UNVERIFIED if
-  it has no sums (written before checksums, or cut off between orbax's commit and the sums),
-  else what is wrong (one line)."""
-  sums_path = step_dir / SUMS_FILE
-  if not sums_path.exists():
-    return UNVERIFIED
-  try:
-    sums = json.loads(sums_path.read_text())
-  except json.JSONDecodeError:
-    return f"{sums_path} is unreadable"
+  """None if every file of the checkpoint matches its recorded size and digest (sums that
+  unverified_reason accepts), else what is wrong (one line)."""
+  sums = json.loads((step_dir / SUMS_FILE).read_text())
   for rel, want in sums.items():
     p = step_dir / rel
     if not p.exists():
@@ -74,62 +87,130 @@ def verify(step_dir: Path) -> str | None:
   return None
 
 
+class SaveError(Exception):
+  """A checkpoint could not be written (full disk, permissions); the message is one line."""
+
+
 def save(mgr: ocp.CheckpointManager, epoch: int, ts) -> None:
-  mgr.save(epoch, args=ocp.args.StandardSave(ts), force=True)
-  mgr.wait_until_finished()
-  if jax.process_index() == 0:
-    write_sums(Path(mgr.directory) / str(epoch))
+  try:
+    mgr.save(epoch, args=ocp.args.StandardSave(ts), force=True)
+    mgr.wait_until_finished()
+    if jax.process_index() == 0:
+      write_sums(Path(mgr.directory) / str(epoch))
+  except Exception as e:  # orbax and TensorStore wrap OS errors in many forms
+    raise SaveError(f"could not save the checkpoint of epoch {epoch} in {mgr.directory} "
+                    f"({type(e).__name__}: {_first_line(e)}); the previous checkpoints are "
+                    "kept") from None
+
+
+def _first_line(e: Exception) -> str:
+  lines = str(e).strip().splitlines()
+  return lines[0][:200] if lines else ""
+
+
+def steps(run_dir: Path) -> list[int]:
+  """Epochs of the complete checkpoints under RUN_DIR/checkpoints, in ascending order."""
+  path = Path(run_dir) / "checkpoints"
+  if not path.is_dir():
+    return []
+  return sorted(int(p.name) for p in path.iterdir()
+                if p.name.isdigit() and (p / METADATA_FILE).is_file())
+
+
+def strays(run_dir: Path) -> list[Path]:
+  """Entries of RUN_DIR/checkpoints that look like steps but are not complete checkpoints."""
+  path = Path(run_dir) / "checkpoints"
+  if not path.is_dir():
+    return []
+  return sorted(p for p in path.iterdir()
+                if p.name.isdigit() and not (p / METADATA_FILE).is_file())
 
 
 def latest_epoch(run_dir: Path) -> int | None:
-  path = (Path(run_dir) / "checkpoints").absolute()
-  if not path.exists():
-    return None
-  mgr = ocp.CheckpointManager(path)
-  return mgr.latest_step()
+  found = steps(run_dir)
+  return found[-1] if found else None
 
 
-def restore(run_dir: Path, like, epoch: int | None = None, warn=None):
+def restore(run_dir: Path, like, epoch: int | None = None, warn=None,
+            allow_unverified: bool = False):
   """(epoch, TrainingState shaped like `like`) of the latest checkpoint that verifies and
-  restores (or of `epoch` alone). Each one passed over is reported through `warn` (default:
-  a line on stderr); none left raises CheckpointError."""
+  restores (or of `epoch` alone); see restore_checked."""
+  found, ts, _ = restore_checked(run_dir, like, epoch, warn, allow_unverified)
+  return found, ts
+
+
+def restore_checked(run_dir: Path, like, epoch: int | None = None, warn=None,
+                    allow_unverified: bool = False, attempts: int = 3):
+  """(epoch, TrainingState shaped like `like`, verified) of the latest checkpoint that
+  verifies and restores (or of `epoch` alone); one without readable sums only where
+  allow_unverified. Each one passed over is reported through `warn` (default: a line on
+  stderr); none left raises CheckpointError. A checkpoint that vanishes while it is read (a
+  training rotating its checkpoints) falls back to the previous one, and the listing is read
+  again up to `attempts` times."""
   warn = warn or (lambda msg: print(msg, file=sys.stderr))
   path = (Path(run_dir) / "checkpoints").absolute()
-  mgr = ocp.CheckpointManager(path) if path.exists() else None
-  steps = sorted(mgr.all_steps(), reverse=True) if mgr is not None else []
-  if epoch is not None:
-    steps = [s for s in steps if s == epoch]
-  if not steps:
-    raise CheckpointError(f"no checkpoint under {path}" +
-                          (f" for epoch {epoch}" if epoch is not None else ""))
   abstract = jax.tree.map(ocp.utils.to_shape_dtype_struct, like)
-  problems = []
-  for i, step in enumerate(steps):
-    problem = verify(path / str(step))
-    if problem == UNVERIFIED:
-      warn(f"checkpoint of epoch {step} has no {SUMS_FILE}: restoring it unverified")
-      problem = None
-    if problem is None:
+  for attempt in range(attempts):
+    candidates = sorted(steps(run_dir), reverse=True)
+    if epoch is not None:
+      candidates = [s for s in candidates if s == epoch]
+    if not candidates:
+      raise CheckpointError(f"no checkpoint under {path}" +
+                            (f" for epoch {epoch}" if epoch is not None else ""))
+    problems, vanished = [], False
+    for i, step in enumerate(candidates):
       try:
-        return step, mgr.restore(step, args=ocp.args.StandardRestore(abstract))
-      except Exception as e:  # orbax and TensorStore report bad files in many forms
-        problem = f"orbax could not restore it ({type(e).__name__}: {str(e).splitlines()[0][:200]})"
-    problems.append(f"epoch {step}: {problem}")
-    nxt = f"; falling back to epoch {steps[i + 1]}" if i + 1 < len(steps) else ""
-    warn(f"checkpoint of epoch {step} skipped: {problem}{nxt}")
+        problem, verified = _check(path / str(step), allow_unverified, step, warn)
+        if problem is None:
+          try:
+            with ocp.StandardCheckpointer() as reader:
+              ts = reader.restore(path / str(step) / ITEM, abstract)
+            return step, ts, verified
+          except FileNotFoundError:
+            raise
+          except Exception as e:  # orbax and TensorStore report bad files in many forms
+            problem = f"orbax could not restore it ({type(e).__name__}: {_first_line(e)})"
+      except FileNotFoundError:  # rotated away under us
+        problem, vanished = "it was removed while being read", True
+      problems.append(f"epoch {step}: {problem}")
+      nxt = f"; falling back to epoch {candidates[i + 1]}" if i + 1 < len(candidates) else ""
+      warn(f"checkpoint of epoch {step} skipped: {problem}{nxt}")
+    if not vanished:
+      break
+    time.sleep(0.1 * (attempt + 1))
   raise CheckpointError(f"no good checkpoint under {path} ({'; '.join(problems)})")
 
 
+def _check(step_dir: Path, allow_unverified: bool, step: int, warn):
+  """(problem or None, verified) of one checkpoint before its restore; FileNotFoundError
+  where the checkpoint itself is gone (a missing file of one still there is damage)."""
+  reason = unverified_reason(step_dir)
+  if reason is None:
+    problem = verify(step_dir)
+    if problem is not None and not step_dir.is_dir():
+      raise FileNotFoundError(step_dir)
+    return problem, True
+  if not step_dir.is_dir():
+    raise FileNotFoundError(step_dir)
+  if allow_unverified:
+    warn(f"checkpoint of epoch {step} is unverified ({reason}): restoring it as "
+         "--allow-unverified asks")
+    return None, False
+  return f"unverified, {reason} (--allow-unverified loads it anyway)", False
+
+
 def set_aside_after(run_dir: Path, epoch: int, warn=None) -> None:
-  """Move the checkpoints later than `epoch` (those a restore passed over) to
-  RUN_DIR/damaged_checkpoints/, so that the resumed run can save those epochs anew."""
+  """Move the checkpoints later than `epoch` (those a restore passed over) and the entries of
+  checkpoints/ that are not complete checkpoints to RUN_DIR/damaged_checkpoints/, so that the
+  resumed run can save those epochs anew and orbax never sees the strays."""
   import shutil
   warn = warn or (lambda msg: print(msg, file=sys.stderr))
   path = (Path(run_dir) / "checkpoints").absolute()
-  for step in sorted(ocp.CheckpointManager(path).all_steps()):
-    if step > epoch:
-      aside = Path(run_dir) / "damaged_checkpoints" / str(step)
-      shutil.rmtree(aside, ignore_errors=True)
-      aside.parent.mkdir(exist_ok=True)
-      shutil.move(str(path / str(step)), str(aside))
-      warn(f"moved the checkpoint of epoch {step} to {aside}")
+  later = [path / str(s) for s in steps(run_dir) if s > epoch]
+  for step_dir in later + strays(run_dir):
+    aside = Path(run_dir) / "damaged_checkpoints" / step_dir.name
+    shutil.rmtree(aside, ignore_errors=True)
+    aside.parent.mkdir(exist_ok=True)
+    shutil.move(str(step_dir), str(aside))
+    what = "the checkpoint of epoch" if step_dir in later else "the incomplete checkpoint entry"
+    warn(f"moved {what} {step_dir.name} to {aside}")

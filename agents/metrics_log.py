@@ -1,8 +1,11 @@
-"""metrics.csv, TensorBoard events and the progress line of a run directory."""
+"""metrics.csv, TensorBoard events and the progress line of a run directory, and metrics.csv
+read back row by row with every line that is not a whole row named."""
 
 from __future__ import annotations
 
 import csv
+import math
+import os
 from pathlib import Path
 
 from evaluation.behaviour import STRATEGIES
@@ -13,6 +16,66 @@ STRATEGY_COLUMNS = [f"{kind}_{s}" for kind in ("share", "success") for s in STRA
 COLUMNS = (["epoch", "env_steps", "wall_time", "test_success", "test_return", "train_success",
             "train_return", "critic_loss", "actor_loss", "q_mean", "physics_faults",
             "steps_per_s"] + STRATEGY_COLUMNS)
+# cells every row must fill (the others are empty where nothing was measured)
+FILLED = ("epoch", "env_steps", "wall_time")
+
+
+def _row_fault(fields: list[str], header: list[str]) -> str | None:
+  """Why a line's fields are not a row of metrics.csv, None if they are."""
+  if len(fields) != len(header):
+    return f"{len(fields)} fields where the header has {len(header)}"
+  row = dict(zip(header, fields))
+  for k in FILLED:
+    if k in row and row[k] == "":
+      return f"no {k}"
+  if not row.get("epoch", "").isdigit() or int(row["epoch"]) < 1:
+    return f"epoch {row.get('epoch')!r} is not a whole number >= 1"
+  for k, v in row.items():
+    if k in COLUMNS and v != "":
+      try:
+        float(v)
+      except ValueError:
+        return f"{k} {v[:20]!r} is not a number"
+  return None
+
+
+def read_rows(path: Path):
+  """(rows as dicts, faults, cut) of a metrics.csv: faults name each line that is not a whole
+  row ("line 7: 3 fields where the header has 20"); cut: whether the last line lacks its line
+  end (a write cut off, or one under way)."""
+  text = Path(path).read_text()
+  lines = text.splitlines()
+  faults = []
+  if not lines:
+    return [], ["it is empty"], False
+  header = next(csv.reader([lines[0]]), [])
+  first = 2
+  if "epoch" not in header:  # no header: the rows are read against this version's columns
+    faults.append("it has no header row")
+    header, first = COLUMNS, 1
+  rows = []
+  for n, line in enumerate(lines[first - 1:], start=first):
+    if not line.strip():
+      continue
+    fields = next(csv.reader([line]), [])
+    fault = _row_fault(fields, header)
+    if fault:
+      faults.append(f"line {n}: {fault}")
+    else:
+      rows.append(dict(zip(header, fields)))
+  return rows, faults, bool(text) and not text.endswith("\n")
+
+
+def span(epochs: list[int]) -> str:
+  """[1, 2, 3, 7] -> "1-3, 7"."""
+  parts, start = [], None
+  for i, e in enumerate(epochs):
+    if start is None:
+      start = e
+    if i + 1 == len(epochs) or epochs[i + 1] != e + 1:
+      parts.append(str(start) if start == e else f"{start}-{e}")
+      start = None
+  return ", ".join(parts)
 
 
 class MetricsLog:
@@ -25,17 +88,42 @@ class MetricsLog:
     with self.path.open("w", newline="") as f:
       csv.writer(f).writerow(COLUMNS)
 
-  def truncate(self, epoch: int) -> float:
-    """Keep the rows up to `epoch` (a resumed run redoes later ones); returns their wall time."""
+  def resume(self, epoch: int, say) -> float:
+    """Make metrics.csv agree with the checkpoint of `epoch` before a resumed run appends to
+    it: lines that are not whole rows and rows after `epoch` (the resumed run redoes those
+    epochs) are dropped, epochs without a row are named, each through `say` in one line.
+    Returns the wall time of the rows kept."""
     rows = []
-    if self.path.exists():
-      with self.path.open() as f:
-        rows = [r for r in csv.DictReader(f) if int(r["epoch"]) <= epoch]
-    with self.path.open("w", newline="") as f:
-      w = csv.DictWriter(f, COLUMNS)
+    if not self.path.exists():
+      if epoch:
+        say(f"{self.path} is missing: epochs 1-{epoch} of the checkpoint have no rows (it "
+            f"starts anew at epoch {epoch + 1})")
+    else:
+      rows, faults, _ = read_rows(self.path)
+      for fault in faults:
+        say(f"{self.path}: {fault}: dropped")
+    by_epoch = {}
+    for r in rows:
+      if int(r["epoch"]) in by_epoch:
+        say(f"{self.path}: epoch {r['epoch']} has two rows: the later is kept")
+      by_epoch[int(r["epoch"])] = r
+    later = sorted(e for e in by_epoch if e > epoch)
+    if later:
+      say(f"{self.path}: dropped the rows of epochs {span(later)}, after the checkpoint of "
+          f"epoch {epoch}")
+    missing = [e for e in range(1, epoch + 1) if e not in by_epoch]
+    if missing and self.path.exists():
+      plural = "s" if len(missing) > 1 else ""
+      say(f"{self.path} has no rows for epoch{plural} {span(missing)} (the checkpoint is at "
+          f"epoch {epoch})")
+    kept = [by_epoch[e] for e in sorted(by_epoch) if e <= epoch]
+    tmp = self.path.with_suffix(".csv.tmp")
+    with tmp.open("w", newline="") as f:
+      w = csv.DictWriter(f, COLUMNS, extrasaction="ignore")
       w.writeheader()
-      w.writerows(rows)
-    return float(rows[-1]["wall_time"]) if rows else 0.0
+      w.writerows(kept)
+    os.replace(tmp, self.path)  # whole or not at all
+    return float(kept[-1]["wall_time"]) if kept else 0.0
 
   def append(self, epoch: int, env_steps: int, wall_time: float, metrics: dict,
              steps_per_s: float) -> dict:
@@ -55,7 +143,8 @@ class MetricsLog:
     if self._writer is None:
       self._writer = SummaryWriter(str(self.tb_dir))
     for k, v in row.items():
-      if k not in ("epoch", "env_steps"):
+      # NaN: nothing was measured (every episode faulted), so no point
+      if k not in ("epoch", "env_steps") and math.isfinite(v):
         self._writer.add_scalar(k, v, row["env_steps"])
     self._writer.flush()
 
@@ -72,7 +161,9 @@ def progress_line(row: dict, n_epochs: int, total_steps: int) -> str:
   shares = ""
   if "share_punch" in row:
     shares = " | " + " ".join(f"{s} {row['share_' + s]:.2f}" for s in ("punch", "grab", "push"))
+  test = (f"test success {row['test_success']:.3f} return {row['test_return']:.1f}"
+          if math.isfinite(row.get("test_success", math.nan)) else
+          "test success - (no episode without a physics fault)")
   return (f"[{bar}] epoch {row['epoch']}/{n_epochs} {row['env_steps']:,} steps "
-          f"{row['steps_per_s']:,.0f} steps/s | test success {row['test_success']:.3f} "
-          f"return {row['test_return']:.1f}{shares} | physics faults "
+          f"{row['steps_per_s']:,.0f} steps/s | {test}{shares} | physics faults "
           f"{int(row.get('physics_faults', 0))} | ETA {eta / 60:.1f} min")

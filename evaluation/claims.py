@@ -13,7 +13,6 @@ from __future__ import annotations
 
 import csv
 import dataclasses
-import json
 from pathlib import Path
 
 import numpy as np
@@ -42,9 +41,12 @@ class Claim:
 
 
 def load_runs(run_dirs, eval_dir: str = "eval") -> list[Run]:
+  """The runs read back; an invalid config.json (agents.run_config.ConfigError) or metrics.csv
+  (tables.MetricsError) raises its one-line error."""
+  from agents.run_config import read_config
   runs = []
   for d in map(Path, run_dirs):
-    cfg = json.loads((d / "config.json").read_text())
+    cfg = read_config(d / "config.json", required=("env",))  # its env is all it needs
     episodes = None
     path = d / eval_dir / "episodes.parquet"
     if path.exists():

@@ -6,7 +6,6 @@ eval.py and the benches evaluate."""
 from __future__ import annotations
 
 import hashlib
-import json
 from pathlib import Path
 
 POLICY_FILE = "policy.msgpack"
@@ -23,12 +22,11 @@ def _config(run_dir: Path) -> dict:
   cfg_path = run_dir / "config.json"
   if not cfg_path.exists():
     raise RunError(f"{run_dir} is not a run directory (no config.json)")
+  from agents.run_config import ConfigError, read_config
   try:
-    cfg = json.loads(cfg_path.read_text())
-    cfg["env"]
-  except (json.JSONDecodeError, KeyError, TypeError) as e:
-    raise RunError(f"{cfg_path} is unreadable ({e})") from None
-  return cfg
+    return read_config(cfg_path)
+  except ConfigError as e:
+    raise RunError(str(e)) from None
 
 
 def _env_and_agent(run_dir: Path, cfg: dict, backend: str, max_envs: int, env_set):
@@ -73,14 +71,16 @@ def export_policy(run_dir: Path, out: Path) -> int:
   return epoch
 
 
-def load_policy(run_dir: Path, backend: str, mesh=None, max_envs: int = 0, env_set=()):
-  """(env, Policy, epoch, env steps) of a run's latest good checkpoint, or of an exported
-  policy (a directory with POLICY_FILE)."""
+def load_policy(run_dir: Path, backend: str, mesh=None, max_envs: int = 0, env_set=(),
+                allow_unverified: bool = False):
+  """(env, Policy, epoch, env steps, verified) of a run's latest good checkpoint, or of an
+  exported policy (a directory with POLICY_FILE, always verified by its digest)."""
   run_dir = Path(run_dir)
   path = run_dir / POLICY_FILE
   if not path.exists():
-    env, agent, ts, epoch = load_run(run_dir, backend, mesh, max_envs, env_set)
-    return env, agent.policy(ts), epoch, int(ts.env_steps)
+    env, agent, ts, epoch, verified = load_run_checked(run_dir, backend, mesh, max_envs,
+                                                       env_set, allow_unverified)
+    return env, agent.policy(ts), epoch, int(ts.env_steps), verified
   import jax
   import numpy as np
   from flax import serialization
@@ -106,13 +106,21 @@ def load_policy(run_dir: Path, backend: str, mesh=None, max_envs: int = 0, env_s
     raise RunError(f"{path} holds non-finite weights")
   policy = agent.policy(ts).replace(actor_params=saved["actor_params"],
                                     norm_o=saved["norm_o"], norm_g=saved["norm_g"])
-  return env, policy, int(saved["epoch"]), int(saved["env_steps"])
+  return env, policy, int(saved["epoch"]), int(saved["env_steps"]), True
 
 
-def load_run(run_dir: Path, backend: str, mesh=None, max_envs: int = 0, env_set=()):
+def load_run(run_dir: Path, backend: str, mesh=None, max_envs: int = 0, env_set=(),
+             allow_unverified: bool = False):
   """(env, agent, training state, epoch) of a run's latest good checkpoint; max_envs: the
   largest vmapped batch the env will see (the warp backend sizes its contact pool for it);
-  env_set: KEY=VALUE settings applied over the run's own."""
+  env_set: KEY=VALUE settings applied over the run's own; a checkpoint without readable
+  checksums only where allow_unverified."""
+  return load_run_checked(run_dir, backend, mesh, max_envs, env_set, allow_unverified)[:4]
+
+
+def load_run_checked(run_dir: Path, backend: str, mesh=None, max_envs: int = 0, env_set=(),
+                     allow_unverified: bool = False):
+  """load_run's (env, agent, training state, epoch) and whether its checksums verified."""
   import jax
   from agents import checkpoint
 
@@ -123,9 +131,10 @@ def load_run(run_dir: Path, backend: str, mesh=None, max_envs: int = 0, env_set=
   env, agent = _env_and_agent(run_dir, cfg, backend, max_envs, env_set)
   # restored on one device: the sweep needs only the weights and the normaliser
   try:
-    epoch, ts = checkpoint.restore(run_dir, agent.init(jax.random.PRNGKey(0)))
+    epoch, ts, verified = checkpoint.restore_checked(run_dir, agent.init(jax.random.PRNGKey(0)),
+                                                     allow_unverified=allow_unverified)
   except checkpoint.CheckpointError as e:
     raise RunError(f"cannot restore {run_dir}: {e}") from None
   if not bool(agent.params_finite(ts)):
     raise RunError(f"the checkpoint of epoch {epoch} in {run_dir} holds non-finite weights")
-  return env, agent, ts, epoch
+  return env, agent, ts, epoch, verified

@@ -44,7 +44,8 @@ def read_parquet(path: Path) -> dict:
 
 def summary_rows(table: dict) -> list[dict]:
   """Count, share, success rate and mean return per strategy, and all episodes, over the
-  episodes without a physics fault; then a row counting those with one."""
+  episodes without a physics fault (rates NaN where a row has no episode); then a row
+  counting those with one."""
   strategy = np.asarray(table["strategy"])
   success = np.asarray(table["success"]).astype(bool)
   ret = np.asarray(table["return"], np.float64)
@@ -55,13 +56,14 @@ def summary_rows(table: dict) -> list[dict]:
   for name in STRATEGIES + ("all",):
     m = clean if name == "all" else clean & (strategy == name)
     n = int(m.sum())
-    rows.append({"strategy": name, "episodes": n, "share": round(n / max(n_clean, 1), 4),
-                 "success_rate": round(float(success[m].mean()), 4) if n else 0.0,
-                 "mean_return": round(float(ret[m].mean()), 3) if n else 0.0})
+    rows.append({"strategy": name, "episodes": n,
+                 "share": round(n / n_clean, 4) if n_clean else np.nan,
+                 "success_rate": round(float(success[m].mean()), 4) if n else np.nan,
+                 "mean_return": round(float(ret[m].mean()), 3) if n else np.nan})
   n_fault = int(fault.sum())
   rows.append({"strategy": "physics_fault", "episodes": n_fault,
-               "share": round(n_fault / max(len(fault), 1), 4), "success_rate": 0.0,
-               "mean_return": 0.0})
+               "share": round(n_fault / len(fault), 4) if len(fault) else np.nan,
+               "success_rate": np.nan, "mean_return": np.nan})
   return rows
 
 
@@ -74,13 +76,33 @@ def write_summary(table: dict, path: Path) -> list[dict]:
   return rows
 
 
-def read_metrics(path: Path) -> dict:
+class MetricsError(ValueError):
+  """A metrics.csv that cannot be read as a training curve; the message is one line."""
+
+
+def read_metrics(path: Path, warn=None) -> dict:
   """A metrics.csv (train.py's per-epoch log) as {column: array}: numbers as floats (empty
-  cells NaN), other columns as strings."""
-  with Path(path).open() as f:
-    rows = list(csv.DictReader(f))
+  cells NaN), other columns as strings. A last line cut short (a training writing it) is left
+  out with a note through `warn` (default: stderr); any other line that is not a whole row, an
+  empty or header-only file is a MetricsError."""
+  import sys
+  from agents.metrics_log import read_rows
+  path = Path(path)
+  warn = warn or (lambda msg: print(msg, file=sys.stderr))
+  try:
+    rows, faults, cut = read_rows(path)
+  except (OSError, UnicodeDecodeError) as e:
+    raise MetricsError(f"{path} cannot be read ({type(e).__name__}: {e})") from None
+  n_lines = len(path.read_text().splitlines())
+  if cut and faults and faults[-1].startswith(f"line {n_lines}:"):
+    warn(f"{path}: its last line is cut short (being written?): left out")
+    faults = faults[:-1]
+  if faults:
+    raise MetricsError(f"{path} is damaged: {'; '.join(faults)}")
+  if not rows:
+    raise MetricsError(f"{path} holds no epochs (a header alone)")
   cols = {}
-  for k in (rows[0] if rows else {}):
+  for k in rows[0]:
     vals = [r[k] for r in rows]
     try:
       cols[k] = np.array([float(v) if v != "" else np.nan for v in vals])

@@ -3,6 +3,7 @@ isolation on the native backend (the mjx one is in tests/test_mjx.py), divergenc
 checksums, scene validation and the one-line errors of the CLIs (tiny native runs)."""
 
 import json
+import os
 from pathlib import Path
 
 import jax
@@ -112,7 +113,7 @@ def test_injected_faults_are_counted_in_the_metrics(tmp_path):
   import train
   run = tmp_path / "faulty"
   assert train.main(_tiny(run, num_envs=4, num_test_envs=4, total_steps=400,
-                          env_set=("fault_injection_prob=0.5",))) == 0
+                          env_set=("fault_injection_prob=0.5",), max_fault_share=1.0)) == 0
   rows = list(csv.DictReader((run / "metrics.csv").open()))
   assert sum(float(r["physics_faults"]) for r in rows) > 0
   assert all(np.isfinite(float(r["critic_loss"])) for r in rows)
@@ -316,3 +317,279 @@ def test_a_second_ctrl_c_aborts_a_running_epoch(tmp_path):
   rest = proc.communicate(timeout=60)[1]
   assert proc.returncode == 130 and "aborted" in rest
   assert time.perf_counter() - t0 < 30  # not after the 200-cycle epoch
+
+
+# One writer per run directory -----------------------------------------------------------------
+
+def test_a_second_writer_is_refused_before_the_compile_and_a_dead_ones_lock_is_free(
+    tmp_path, capsys):
+  import subprocess
+  import sys
+  import train
+  from agents import run_lock
+  run = tmp_path / "run"
+  held = run_lock.acquire(run)
+  try:
+    assert train.main(_tiny(run)) == 2
+  finally:
+    held.release()
+  err = capsys.readouterr().err
+  errors = [line for line in err.splitlines() if line.startswith("train.py: error:")]
+  assert len(errors) == 1 and f"pid {os.getpid()}" in errors[0] and "compiled" not in err
+  assert not run.exists()  # the refused writer left nothing; the holder's release removed it
+  # a writer killed while holding the lock: its lock file stays, its lock does not
+  code = ("import os, sys; from agents import run_lock; run_lock.acquire(sys.argv[1]); "
+          "os._exit(9)")
+  root = Path(__file__).resolve().parents[1]
+  assert subprocess.run([sys.executable, "-c", code, str(run)], cwd=root).returncode == 9
+  assert (run / run_lock.LOCK_FILE).exists()
+  run_lock.acquire(run).release()
+
+
+# Metrics of faulty epochs -----------------------------------------------------------------------
+
+def test_a_fully_faulty_run_reports_no_metrics_and_stops_on_its_fault_share(tmp_path, capsys):
+  import csv
+  import train
+  run = tmp_path / "faulty"
+  assert train.main(_tiny(run, env_set=("fault_injection_prob=1.0",))) == 3
+  err = capsys.readouterr().err
+  errors = [line for line in err.splitlines() if line.startswith("train.py: error:")]
+  # every episode faulted: no success, return or loss to report, and that is no divergence
+  assert len(errors) == 1 and "4 of the 4 episodes of epoch 1" in errors[0]
+  assert "--max-fault-share 0.5" in errors[0] and "diverged" not in err
+  (row,) = list(csv.DictReader((run / "metrics.csv").open()))
+  for k in ("test_success", "test_return", "train_success", "train_return", "critic_loss"):
+    assert np.isnan(float(row[k])), k
+  assert float(row["physics_faults"]) == 4 and "no episode without a physics fault" in err
+  assert checkpoint.latest_epoch(run) is None
+
+
+def test_epoch_means_weigh_every_clean_episode_alike():
+  from agents.training import mean_over
+  # cycles with 2 and 1 clean episodes (successes 2 and 0): 2/3, not the cycles' mean 1/2
+  sums, counts = jnp.array([2.0, 0.0]), jnp.array([2, 1])
+  assert float(mean_over(sums, counts.sum())) == pytest.approx(2 / 3)
+  assert np.isnan(float(mean_over(jnp.zeros(2), jnp.array(0))))
+
+
+# Resume: the flags given -------------------------------------------------------------------------
+
+def test_resume_applies_every_flag_given_even_a_default_valued_one(two_epoch_run, tmp_path,
+                                                                   capsys):
+  import csv
+  import train
+  run = _copy(two_epoch_run, tmp_path, "resumed")
+  cli = lambda *flags: train.main(train.parse_args(["--resume", "--out", str(run), *flags]))
+  # an env other than the run's, given with the CLI's default value: refused, naming it
+  assert cli("--env", "wall") == 2
+  errors = _errors(capsys, "train.py: error:")
+  assert len(errors) == 1 and "--env (run: 'reach', given: 'wall')" in errors[0]
+  # a run already past --total-steps: said in one line, nothing rewritten
+  before = (run / "config.json").read_bytes(), (run / "metrics.csv").read_bytes()
+  assert cli("--total-steps", "100") == 0
+  assert "nothing to train" in capsys.readouterr().err
+  assert ((run / "config.json").read_bytes(), (run / "metrics.csv").read_bytes()) == before
+  # --total-steps and --checkpoint-every at the CLI's defaults extend the run and apply
+  assert cli("--total-steps", "100000000", "--checkpoint-every", "5", "--time-limit-s",
+             "1e-6") == 0
+  cfg = json.loads((run / "config.json").read_text())
+  assert (cfg["total_steps"], cfg["checkpoint_every"]) == (100_000_000, 5)
+  assert [r["epoch"] for r in csv.DictReader((run / "metrics.csv").open())] == ["1", "2", "3"]
+  assert checkpoint.latest_epoch(run) == 3  # the time limit's checkpoint
+
+
+# Checkpoint folder and metrics.csv ------------------------------------------------------------------
+
+def test_a_stray_checkpoint_folder_is_skipped_and_a_cut_metrics_csv_is_mended(two_epoch_run,
+                                                                              tmp_path, capsys):
+  import csv
+  import eval as evaluate
+  import train
+  from evaluation import tables
+  run = _copy(two_epoch_run, tmp_path, "stray")
+  (run / "checkpoints" / "7").mkdir()  # an empty step folder, later than the real ones
+  assert evaluate.load_run(run, "native")[3] == 2
+  text = (run / "metrics.csv").read_text()
+  (run / "metrics.csv").write_text(text[:-30])  # cut mid-line
+  # a reader leaves the cut line out, with a note; the resume drops it and names the gap
+  assert list(tables.read_metrics(run / "metrics.csv")["epoch"]) == [1.0]
+  assert "cut short" in capsys.readouterr().err
+  assert train.main(_tiny(run, total_steps=300, batch_size=128, resume=True)) == 0
+  err = capsys.readouterr().err
+  assert "line 3:" in err and "no rows for epoch 2 " in err
+  assert "moved the incomplete checkpoint entry 7" in err
+  assert [r["epoch"] for r in csv.DictReader((run / "metrics.csv").open())] == ["1", "3"]
+  assert checkpoint.latest_epoch(run) == 3
+
+
+def test_metrics_csv_agrees_with_the_checkpoint_after_any_edit(tmp_path):
+  import csv
+  from agents.metrics_log import COLUMNS, MetricsLog
+  log = MetricsLog(tmp_path)
+  said = []
+  assert log.resume(2, said.append) == 0.0  # deleted: said, a new file started
+  assert len(said) == 1 and "missing" in said[0] and "epochs 1-2" in said[0]
+  row = lambda e: ",".join([str(e), str(100 * e), str(float(e))] + [""] * (len(COLUMNS) - 3))
+  (tmp_path / "metrics.csv").write_text("\n".join(
+      [",".join(COLUMNS), row(1), "garbage, line", row(2), row(3), row(4)]) + "\n")
+  said.clear()
+  assert log.resume(3, said.append) == 3.0
+  assert len(said) == 2 and "line 3:" in said[0] and "epochs 4" in said[1]
+  assert [r["epoch"] for r in csv.DictReader((tmp_path / "metrics.csv").open())] == \
+      ["1", "2", "3"]
+
+
+def test_metrics_readers_give_one_line_for_damaged_files(two_epoch_run, tmp_path, capsys):
+  import eval as evaluate
+  from evaluation import tables
+  run = _copy(two_epoch_run, tmp_path, "damaged")
+  header = (run / "metrics.csv").read_text().splitlines()[0]
+  for text, says in ((header + "\n", "holds no epochs"), ("", "it is empty"),
+                     (header + "\n1,2,3\n", "line 2: 3 fields")):
+    (run / "metrics.csv").write_text(text)
+    with pytest.raises(tables.MetricsError, match=says):
+      tables.read_metrics(run / "metrics.csv")
+    for cmd in (["claims", str(run), "--out", str(tmp_path / "c.csv")],
+                ["compare", str(run), "--out", str(tmp_path / "cmp")]):
+      assert evaluate.main(cmd) == 2
+      errors = _errors(capsys, "eval.py: error:")
+      assert len(errors) == 1 and says in errors[0]
+  # one run given twice would count as two seeds
+  assert evaluate.main(["claims", str(two_epoch_run), str(two_epoch_run) + "/"]) == 2
+  errors = _errors(capsys, "eval.py: error:")
+  assert len(errors) == 1 and "given twice" in errors[0]
+
+
+# Checkpoint trust -------------------------------------------------------------------------------
+
+def test_unverified_weights_refuse_to_load_unless_allowed_and_eval_records_it(two_epoch_run,
+                                                                             tmp_path, capsys):
+  import eval as evaluate
+  run = _copy(two_epoch_run, tmp_path, "unverified")
+  (run / "checkpoints" / "2" / checkpoint.SUMS_FILE).unlink()
+  target = _largest_file(run / "checkpoints" / "2")
+  data = bytearray(target.read_bytes())
+  data[-2048:] = bytes(b ^ 0xFF for b in data[-2048:])
+  target.write_bytes(bytes(data))
+  (run / "checkpoints" / "1" / checkpoint.SUMS_FILE).write_text('{"f": 5}')
+  args = [str(run), "--episodes", "2", "--record-steps", "0", "--backend", "native", "--out",
+          str(tmp_path / "eval")]
+  assert evaluate.main(args) == 2
+  errors = _errors(capsys, "eval.py: error:")
+  assert len(errors) == 1 and "no sha256sums.json" in errors[0] and "malformed" in errors[0]
+  assert evaluate.main(args + ["--allow-unverified"]) == 0
+  settings = json.loads((tmp_path / "eval" / "eval_settings.json").read_text())
+  assert settings["weights_verified"] is False and settings["epoch"] == 2
+  (run / "checkpoints" / "1" / checkpoint.SUMS_FILE).write_text("[]")
+  with pytest.raises(checkpoint.CheckpointError, match="malformed"):
+    checkpoint.restore(run, _reach_agent().init(jax.random.PRNGKey(0)), epoch=1)
+
+
+def _reach_agent():
+  return DDPGHER(native_env("reach"), AgentConfig(num_envs=2, num_test_envs=2, n_cycles=1,
+                                                   n_batches=2, batch_size=128,
+                                                   buffer_size=1000))
+
+
+def test_a_checkpoint_rotated_away_while_read_falls_back(two_epoch_run, monkeypatch, capsys):
+  import orbax.checkpoint as ocp
+  restore = ocp.StandardCheckpointer.restore
+  calls = []
+
+  def rotated_once(self, path, *args, **kwargs):
+    calls.append(path)
+    if len(calls) == 1:  # what a training's rotation does to a reader
+      raise FileNotFoundError(path)
+    return restore(self, path, *args, **kwargs)
+  monkeypatch.setattr(ocp.StandardCheckpointer, "restore", rotated_once)
+  epoch, _ = checkpoint.restore(two_epoch_run, _reach_agent().init(jax.random.PRNGKey(0)))
+  assert epoch == 1 and "removed while being read" in capsys.readouterr().err
+
+
+# Bad input, OS errors, interrupts: one line each ---------------------------------------------------
+
+def test_non_finite_flags_and_bad_configs_are_refused_in_one_line(two_epoch_run, tmp_path,
+                                                                 capsys):
+  import train
+  for kw, flag in ((dict(time_limit_s=float("nan")), "--time-limit-s"),
+                   (dict(time_limit_s=float("inf")), "--time-limit-s"),
+                   (dict(max_fault_share=float("nan")), "--max-fault-share")):
+    assert train.main(_tiny(tmp_path / "a", **kw)) == 2
+    errors = _errors(capsys, "train.py: error:")
+    assert len(errors) == 1 and flag in errors[0]
+  with pytest.raises(SystemExit) as exit_:
+    train.parse_args(["--env", "reach", "--backend", "native", "--noise-eps", "nan"])
+  assert exit_.value.code == 2
+  assert "--noise-eps must be finite" in _errors(capsys, "train.py: error:")[0]
+  assert not (tmp_path / "a").exists()
+  run = _copy(two_epoch_run, tmp_path, "badcfg")
+  cfg = json.loads((run / "config.json").read_text())
+  cfg["num_envs"] = "4"
+  del cfg["seed"]
+  (run / "config.json").write_text(json.dumps(cfg))
+  assert train.main(train.parse_args(["--resume", "--out", str(run)])) == 2
+  errors = _errors(capsys, "train.py: error:")
+  assert len(errors) == 1 and "seed is missing" in errors[0]
+  assert "num_envs must be int, got '4'" in errors[0]
+
+
+def test_unwritable_outputs_and_absurd_sizes_are_one_line_before_the_compile(tmp_path, capsys):
+  import train
+  (tmp_path / "file").write_text("x")
+  busy = tmp_path / "ck_file"
+  busy.mkdir()
+  (busy / "checkpoints").write_text("x")
+  cases = [(tmp_path / "file" / "run", {}, "Not a directory"),
+           (busy, {}, "checkpoints is not a directory"),
+           (tmp_path / "big", dict(buffer_size=10**12), "lower --buffer-size")]
+  if os.geteuid() != 0:  # root writes into read-only directories
+    ro = tmp_path / "ro"
+    ro.mkdir(mode=0o555)
+    cases.append((ro / "run", {}, "Permission denied"))
+  for out, kw, says in cases:
+    assert train.main(_tiny(out, **kw)) == 2
+    err = capsys.readouterr().err
+    errors = [line for line in err.splitlines() if line.startswith("train.py: error:")]
+    assert len(errors) == 1 and says in errors[0] and "compiled" not in err, (out, err)
+  assert not (tmp_path / "big").exists()
+
+
+def test_ctrl_c_during_start_up_or_the_compile_is_one_line(tmp_path):
+  import signal
+  import subprocess
+  import sys
+  import time
+  root = Path(__file__).resolve().parents[1]
+  cmd = [sys.executable, str(root / "train.py"), "--env", "reach", "--backend", "native",
+         "--num-envs", "2", "--num-test-envs", "2", "--n-cycles", "1", "--n-batches", "2",
+         "--batch-size", "32", "--buffer-size", "1000", "--total-steps", "100000000"]
+  for when in ("start", "compile"):
+    out = tmp_path / when
+    proc = subprocess.Popen(cmd + ["--out", str(out)], stderr=subprocess.PIPE, text=True,
+                            env={**os.environ, "PYTHONUNBUFFERED": "1"})
+    if when == "start":  # JAX is still starting
+      time.sleep(0.5)
+    else:
+      for line in proc.stderr:  # printed just before the compile
+        if "epochs of" in line:
+          break
+    proc.send_signal(signal.SIGINT)
+    rest = proc.communicate(timeout=120)[1]
+    lines = [line for line in rest.splitlines() if line.strip()]
+    assert proc.returncode == 130, rest
+    assert lines[-1].startswith("train.py: interrupted before training started"), rest
+    assert "Traceback" not in rest and not out.exists()
+
+
+def test_a_summary_where_every_episode_faulted_says_so(two_epoch_run, tmp_path, capsys):
+  import eval as evaluate
+  from evaluation import tables
+  assert evaluate.main([str(two_epoch_run), "--episodes", "4", "--record-steps", "0",
+                        "--backend", "native", "--out", str(tmp_path / "eval"),
+                        "--env-set", "fault_injection_prob=1.0"]) == 0
+  assert "every one of the 4 episodes had a physics fault" in capsys.readouterr().err
+  rows = {r["strategy"]: r for r in tables.summary_rows(
+      tables.read_parquet(tmp_path / "eval" / "episodes.parquet"))}
+  assert rows["all"]["episodes"] == 0 and np.isnan(rows["all"]["success_rate"])
+  assert np.isnan(rows["all"]["mean_return"]) and rows["physics_fault"]["episodes"] == 4
