@@ -92,6 +92,16 @@ class SaveError(Exception):
 
 
 def save(mgr: ocp.CheckpointManager, epoch: int, ts) -> None:
+  """Save `ts` as the checkpoint of `epoch` and write its sums; SaveError (one line) where
+  the disk lacks its space (checked first: orbax's writer threads report a full disk in
+  hundreds of lines) or the write fails."""
+  import shutil
+  need = sum(x.nbytes for x in jax.tree.leaves(ts))
+  free = shutil.disk_usage(mgr.directory).free
+  if free < need:
+    raise SaveError(f"no space for the checkpoint of epoch {epoch} in {mgr.directory} (it needs "
+                    f"{need / 2**20:,.0f} MiB, {free / 2**20:,.0f} MiB are free); the previous "
+                    "checkpoints are kept")
   try:
     mgr.save(epoch, args=ocp.args.StandardSave(ts), force=True)
     mgr.wait_until_finished()

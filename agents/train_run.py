@@ -406,12 +406,18 @@ def check_writable(run_dir: Path) -> None:
       raise UsageError(f"{p} is not writable")
 
 
+def state_bytes(agent) -> int:
+  """Bytes of the agent's training state (the replay, mostly), allocating nothing."""
+  import jax
+  shapes = jax.eval_shape(agent._init, jax.random.PRNGKey(0))
+  return sum(x.size * x.dtype.itemsize for x in jax.tree.leaves(shapes))
+
+
 def check_memory(agent, n_shards: int) -> None:
   """Refuse, before anything is allocated, a training state larger than one device's memory
   (on a CPU: the machine's)."""
   import jax
-  shapes = jax.eval_shape(agent._init, jax.random.PRNGKey(0))
-  need = sum(x.size * x.dtype.itemsize for x in jax.tree.leaves(shapes)) / max(n_shards, 1)
+  need = state_bytes(agent) / max(n_shards, 1)
   stats = jax.devices()[0].memory_stats() or {}
   have = stats.get("bytes_limit")
   if have is None and hasattr(os, "sysconf"):
@@ -423,6 +429,16 @@ def check_memory(agent, n_shards: int) -> None:
     raise UsageError(f"the training state needs {need / 2**30:.1f} GiB per device (mostly the "
                      f"replay of --buffer-size {agent.cfg.buffer_size:,}), more than the "
                      f"{have / 2**30:.1f} GiB there are; lower --buffer-size")
+
+
+def check_disk(run_dir: Path, agent) -> None:
+  """Refuse, before the compile, a run directory without the space of one checkpoint."""
+  import shutil
+  need, free = state_bytes(agent), shutil.disk_usage(run_dir).free
+  if free < need:
+    raise UsageError(f"{run_dir} has {free / 2**20:,.0f} MiB free, less than the "
+                     f"{need / 2**20:,.0f} MiB of one checkpoint (the replay of --buffer-size "
+                     f"{agent.cfg.buffer_size:,}, mostly); free some space or lower --buffer-size")
 
 
 def run(args: TrainArgs, stop: StopRequest | None = None) -> int:
@@ -522,6 +538,7 @@ def train(args: TrainArgs, run_dir: Path, backend: str, stop: StopRequest) -> in
   except ValueError as e:
     raise UsageError(as_flags(str(e))) from None
   check_memory(agent, sharding.n_shards(mesh))
+  check_disk(run_dir, agent)
   stop.check()
 
   steps_per_epoch = agent_cfg.num_envs * env.episode_length * agent_cfg.n_cycles

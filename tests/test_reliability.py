@@ -555,6 +555,24 @@ def test_unwritable_outputs_and_absurd_sizes_are_one_line_before_the_compile(tmp
   assert not (tmp_path / "big").exists()
 
 
+def test_a_full_disk_is_one_line_before_the_compile_and_at_a_checkpoint(tmp_path, capsys,
+                                                                        monkeypatch):
+  import collections
+  import shutil
+  import train
+  usage = collections.namedtuple("usage", "total used free")
+  monkeypatch.setattr(shutil, "disk_usage", lambda path: usage(10**6, 10**6 - 1000, 1000))
+  assert train.main(_tiny(tmp_path / "full")) == 2
+  err = capsys.readouterr().err
+  errors = [line for line in err.splitlines() if line.startswith("train.py: error:")]
+  assert len(errors) == 1 and "less than the" in errors[0] and "compiled" not in err
+  # a disk that fills during the run: the save is refused whole, the earlier ones kept
+  mgr = checkpoint.manager(tmp_path / "later")
+  with pytest.raises(checkpoint.SaveError, match="no space for the checkpoint of epoch 3"):
+    checkpoint.save(mgr, 3, _reach_agent().init(jax.random.PRNGKey(0)))
+  assert checkpoint.latest_epoch(tmp_path / "later") is None
+
+
 def test_ctrl_c_during_start_up_or_the_compile_is_one_line(tmp_path):
   import signal
   import subprocess
