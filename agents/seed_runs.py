@@ -7,7 +7,6 @@ and log (train.log), so --resume and eval.py work on it alone. The processes sha
 
 from __future__ import annotations
 
-import csv
 import dataclasses
 import multiprocessing
 import os
@@ -33,11 +32,12 @@ def _child(main, args, log_path: str) -> None:
 
 
 def _last_row(run_dir: Path) -> dict | None:
-  path = run_dir / "metrics.csv"
-  if not path.exists():
+  """The last whole row of a seed's metrics.csv (a line being written is none)."""
+  from agents.metrics_log import read_rows
+  try:
+    rows = read_rows(run_dir / "metrics.csv")[0]
+  except (OSError, UnicodeDecodeError):
     return None
-  with path.open() as f:
-    rows = list(csv.DictReader(f))
   return rows[-1] if rows else None
 
 
