@@ -378,6 +378,10 @@ def main(argv: list[str]) -> int:
   except EvalError as e:
     print(f"eval.py: error: {e}", file=sys.stderr)
     return 2
+  except OSError as e:  # the machine refused a write or a read: full disk, permissions
+    where = f": {e.filename}" if e.filename else ""
+    print(f"eval.py: error: {e.strerror or e}{where}", file=sys.stderr)
+    return 1
 
 
 if __name__ == "__main__":

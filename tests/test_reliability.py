@@ -555,6 +555,15 @@ def test_unwritable_outputs_and_absurd_sizes_are_one_line_before_the_compile(tmp
   assert not (tmp_path / "big").exists()
 
 
+def test_errors_of_the_machine_are_told_apart_from_those_of_the_code():
+  from agents.train_run import system_error
+  oom = RuntimeError("RESOURCE_EXHAUSTED: Out of memory while trying to allocate 8.0TiB.\n...")
+  assert "out of memory" in system_error(oom) and "--buffer-size" in system_error(oom)
+  assert system_error(OSError(28, "No space left on device", "/r/m.csv")) == \
+      "No space left on device: /r/m.csv"
+  assert system_error(ValueError("a bug")) is None  # a traceback, as it should
+
+
 def test_a_full_disk_is_one_line_before_the_compile_and_at_a_checkpoint(tmp_path, capsys,
                                                                         monkeypatch):
   import collections
@@ -603,6 +612,11 @@ def test_ctrl_c_during_start_up_or_the_compile_is_one_line(tmp_path):
 def test_a_summary_where_every_episode_faulted_says_so(two_epoch_run, tmp_path, capsys):
   import eval as evaluate
   from evaluation import tables
+  (tmp_path / "file").write_text("x")  # an output that cannot be written: one line, no sweep
+  assert evaluate.main([str(two_epoch_run), "--episodes", "4", "--backend", "native",
+                        "--out", str(tmp_path / "file" / "eval")]) == 2
+  errors = _errors(capsys, "eval.py: error:")
+  assert len(errors) == 1 and "cannot write the eval output" in errors[0]
   assert evaluate.main([str(two_epoch_run), "--episodes", "4", "--record-steps", "0",
                         "--backend", "native", "--out", str(tmp_path / "eval"),
                         "--env-set", "fault_injection_prob=1.0"]) == 0
