@@ -4,6 +4,7 @@ checksums, scene validation and the one-line errors of the CLIs (tiny native run
 
 import json
 import os
+import subprocess
 from pathlib import Path
 
 import jax
@@ -296,7 +297,6 @@ def test_a_second_ctrl_c_aborts_a_running_epoch(tmp_path):
   once (exit 130), even inside a long epoch."""
   import os
   import signal
-  import subprocess
   import sys
   import time
   root = Path(__file__).resolve().parents[1]
@@ -323,7 +323,6 @@ def test_a_second_ctrl_c_aborts_a_running_epoch(tmp_path):
 
 def test_a_second_writer_is_refused_before_the_compile_and_a_dead_ones_lock_is_free(
     tmp_path, capsys):
-  import subprocess
   import sys
   import train
   from agents import run_lock
@@ -543,16 +542,31 @@ def test_unwritable_outputs_and_absurd_sizes_are_one_line_before_the_compile(tmp
   cases = [(tmp_path / "file" / "run", {}, "Not a directory"),
            (busy, {}, "checkpoints is not a directory"),
            (tmp_path / "big", dict(buffer_size=10**12), "lower --buffer-size")]
-  if os.geteuid() != 0:  # root writes into read-only directories
-    ro = tmp_path / "ro"
-    ro.mkdir(mode=0o555)
-    cases.append((ro / "run", {}, "Permission denied"))
   for out, kw, says in cases:
     assert train.main(_tiny(out, **kw)) == 2
     err = capsys.readouterr().err
     errors = [line for line in err.splitlines() if line.startswith("train.py: error:")]
     assert len(errors) == 1 and says in errors[0] and "compiled" not in err, (out, err)
   assert not (tmp_path / "big").exists()
+
+
+def test_a_read_only_output_directory_is_one_line_before_the_compile(tmp_path, capsys):
+  import train
+  ro = tmp_path / "ro"
+  ro.mkdir(mode=0o555)
+  as_root = os.geteuid() == 0
+  # root writes into a mode-555 directory; an immutable one refuses root too
+  if as_root and subprocess.run(["chattr", "+i", str(ro)], capture_output=True).returncode:
+    pytest.skip("running as root where chattr +i fails: no directory here refuses root")
+  try:
+    assert train.main(_tiny(ro / "run")) == 2
+    err = capsys.readouterr().err
+    errors = [line for line in err.splitlines() if line.startswith("train.py: error:")]
+    assert len(errors) == 1 and "compiled" not in err, err
+    assert "Operation not permitted" in errors[0] or "Permission denied" in errors[0], err
+  finally:
+    if as_root:
+      subprocess.run(["chattr", "-i", str(ro)], check=True)
 
 
 def test_errors_of_the_machine_are_told_apart_from_those_of_the_code():
@@ -584,7 +598,6 @@ def test_a_full_disk_is_one_line_before_the_compile_and_at_a_checkpoint(tmp_path
 
 def test_ctrl_c_during_start_up_or_the_compile_is_one_line(tmp_path):
   import signal
-  import subprocess
   import sys
   import time
   root = Path(__file__).resolve().parents[1]
