@@ -150,9 +150,6 @@ class AgentConfig:
 GPU_DEFAULTS = AgentConfig(num_envs=2048, n_cycles=5, n_batches=1000, batch_size=8192,
                            buffer_size=10_000_000, target_update_every=10,
                            critic_layer_norm=True)
-NATIVE_DEFAULTS = AgentConfig(num_envs=64, n_cycles=10, n_batches=32, batch_size=256,
-                              buffer_size=1_000_000, target_update_every=0)
-BACKEND_DEFAULTS = {"mjx": GPU_DEFAULTS, "warp": GPU_DEFAULTS, "native": NATIVE_DEFAULTS}
 # The published HER setup (baselines): 19 MPI workers x 2 envs, 50 cycles of 40 gradient steps
 # per epoch, each on 256 transitions per worker with the gradients averaged (one batch of
 # 19 x 256), a 1M-transition buffer per worker, targets updated once per cycle.
@@ -164,6 +161,11 @@ PAPER_PRESET = AgentConfig(num_envs=38, n_cycles=50, n_batches=40, batch_size=19
 SAMPLE_EFFICIENT = AgentConfig(num_envs=16, num_test_envs=40, n_cycles=20, n_batches=64,
                                batch_size=256, buffer_size=1_000_000, target_update_every=0,
                                critic_layer_norm=True)
+# The native default since 2026-12-15: the same settings, the best success per minute found on
+# the 2-core CPU too (0.25 over 20,000 episodes at 5.4M steps, about 90 minutes of one core;
+# the earlier defaults, 64 envs x 32 gradient steps: 0.12 at 10M, about 0.15 at 100M).
+NATIVE_DEFAULTS = SAMPLE_EFFICIENT
+BACKEND_DEFAULTS = {"mjx": GPU_DEFAULTS, "warp": GPU_DEFAULTS, "native": NATIVE_DEFAULTS}
 PRESETS = ("default", "paper", "sample_efficient")
 
 

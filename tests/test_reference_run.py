@@ -8,9 +8,10 @@ from tiny_runs import train_args
 
 REFERENCE = Path(__file__).parent / "data" / "reference_push_metrics.csv"
 # python train.py --env push --backend native --num-envs 2 --num-test-envs 2 --n-cycles 2
-#   --n-batches 3 --batch-size 32 --buffer-size 1000 --total-steps 400 --seed 7 --out RUN
+#   --n-batches 3 --batch-size 32 --buffer-size 1000 --total-steps 400 --seed 7
+#   --no-critic-layer-norm --out RUN
 ARGS = dict(env="push", backend="native", num_envs=2, num_test_envs=2, n_cycles=2, n_batches=3,
-            batch_size=32, buffer_size=1000, total_steps=400, seed=7)
+            batch_size=32, buffer_size=1000, total_steps=400, seed=7, critic_layer_norm=False)
 
 
 def test_a_seeded_tiny_run_reproduces_the_reference_metrics(tmp_path):

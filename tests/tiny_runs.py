@@ -4,7 +4,7 @@ import csv
 
 TINY = dict(env="reach", backend="native", num_envs=2, total_steps=200, n_cycles=1,
             n_batches=2, batch_size=32, buffer_size=1000, num_test_envs=2, checkpoint_every=1,
-            seed=3)
+            seed=3, critic_layer_norm=False)  # the loop's mechanics; layer norm costs CPU time
 
 
 def train_args(**settings):
