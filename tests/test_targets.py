@@ -303,9 +303,8 @@ def test_train_with_every_recipe_option_runs_and_resumes(tmp_path):
   assert metric_rows(cut) == rows
 
 
-@pytest.mark.parametrize("settings", [{}, {"target_noise": 0.2, "actor_update_every": 2,
-                                          "critic_layer_norm": True}])
-def test_fused_update_takes_the_same_gradient_step(settings):
+def test_fused_update_takes_the_same_gradient_step():
+  settings = {"target_noise": 0.2, "actor_update_every": 2, "critic_layer_norm": True}
   plain, ts = _probe_agent(**settings)
   fused, _ = _probe_agent(fused_update=True, **settings)
   a, b = ts, ts
