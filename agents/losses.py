@@ -47,6 +47,16 @@ def first_critic(params, twin: bool):
   return jax.tree.map(lambda x: x[0], params) if twin else params
 
 
+def smoothed(u2, rule: TargetRule, key):
+  """The target action with TD3's smoothing noise where rule.noise > 0 (clipped to
+  +-noise_clip, the action to +-max_u); unchanged otherwise."""
+  if rule.noise <= 0:
+    return u2
+  bound = rule.noise_clip * rule.max_u
+  eps = jnp.clip(rule.noise * rule.max_u * jax.random.normal(key, u2.shape), -bound, bound)
+  return jnp.clip(u2 + eps, -rule.max_u, rule.max_u)
+
+
 def td_target(batch: Transitions, target_policy: Policy, target_critic_params, critic,
               rule: TargetRule, key=None):
   """The critic's regression target from the batch's reward, bootstrap observation o2, goal g
@@ -54,10 +64,7 @@ def td_target(batch: Transitions, target_policy: Policy, target_critic_params, c
   `key` draws the smoothing noise where rule.noise > 0."""
   o2, g = target_policy.inputs(batch.o2, batch.g)
   u2 = target_policy.act(batch.o2, batch.g)
-  if rule.noise > 0:
-    bound = rule.noise_clip * rule.max_u
-    eps = jnp.clip(rule.noise * rule.max_u * jax.random.normal(key, u2.shape), -bound, bound)
-    u2 = jnp.clip(u2 + eps, -rule.max_u, rule.max_u)
+  u2 = smoothed(u2, rule, key)
   q_next = critic_values(critic, target_critic_params, o2, g, u2, rule.twin)
   if rule.twin:
     q_next = q_next.min(0)
@@ -105,10 +112,7 @@ def fused_losses(actor_params, critic_params, policy: Policy, target_actor_param
   u = jax.vmap(policy.actor.apply)(_stack(target_actor_params, actor_params),
                                    jnp.stack([o2, o]), jnp.stack([g, g]))
   u2, pi = jax.lax.stop_gradient(u[0]), u[1]
-  if rule.noise > 0:
-    bound = rule.noise_clip * rule.max_u
-    eps = jnp.clip(rule.noise * rule.max_u * jax.random.normal(key, u2.shape), -bound, bound)
-    u2 = jnp.clip(u2 + eps, -rule.max_u, rule.max_u)
+  u2 = smoothed(u2, rule, key)
   held = jax.lax.stop_gradient(critic_params)
   q_next, q, q_pi = jax.vmap(critic.apply)(
       _stack(target_critic_params, critic_params, held), jnp.stack([o2, o, o]),
