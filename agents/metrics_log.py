@@ -8,11 +8,11 @@ import math
 import os
 from pathlib import Path
 
-from evaluation.behaviour import STRATEGIES
+from mjx_envs.behaviour import BEHAVIOURS
 
 # strategy columns: shares of the epoch's test episodes by the labels of
-# evaluation/behaviour.py, and the shares that succeeded with each (empty without a box)
-STRATEGY_COLUMNS = [f"{kind}_{s}" for kind in ("share", "success") for s in STRATEGIES]
+# mjx_envs/behaviour.py, and the shares that succeeded with each (empty without a box)
+STRATEGY_COLUMNS = [f"{kind}_{s}" for kind in ("share", "success") for s in BEHAVIOURS]
 COLUMNS = (["epoch", "env_steps", "wall_time", "test_success", "test_return", "train_success",
             "train_return", "critic_loss", "actor_loss", "q_mean", "physics_faults",
             "steps_per_s"] + STRATEGY_COLUMNS)

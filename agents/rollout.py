@@ -10,9 +10,8 @@ from flax import struct
 from agents.config import AgentConfig
 from agents.policy import Policy
 from agents.replay import Episodes
-from evaluation.behaviour import STRATEGIES, episode_summary
-# the per-step flags evaluation.behaviour reads to label an episode: all the env has
-from mjx_envs.readout import INFO_KEYS as BEHAVIOUR_FLAGS
+from mjx_envs.behaviour import BEHAVIOURS, episode_summary
+from mjx_envs.readout import INFO_KEYS
 
 
 def strategy_sums(stats: RolloutStats) -> dict:
@@ -20,7 +19,7 @@ def strategy_sums(stats: RolloutStats) -> dict:
   success_S, the number that succeeded with S. Divided by the clean episodes they are the
   shares (success_S add up to the success rate)."""
   out = {}
-  for code, name in enumerate(STRATEGIES):
+  for code, name in enumerate(BEHAVIOURS):
     is_s = (stats.strategy == code).astype(jnp.float32)
     out[f"share_{name}"] = stats.clean_sum(is_s)
     out[f"success_{name}"] = stats.clean_sum(is_s * stats.success)
@@ -31,7 +30,7 @@ def _labels(env, flags, ag, reward, n_test: int):
   """Strategy codes of the test episodes: flags (T, n_test) each, ag (T + 1, n_test, 3),
   reward (T, n_test)."""
   config = getattr(env, "config", None)
-  if not (getattr(config, "has_object", False) and set(BEHAVIOUR_FLAGS) <= set(flags)):
+  if not (getattr(config, "has_object", False) and set(INFO_KEYS) <= set(flags)):
     return jnp.full((n_test,), -1, jnp.int32)
   label = lambda f, b, r: episode_summary(f, b, r, float(env.scene.box_rest_z))["strategy"]
   swap = lambda x: x.swapaxes(0, 1)
@@ -43,7 +42,7 @@ class RolloutStats:
   success: jax.Array  # (n,) success at the final step
   ret: jax.Array      # (n,) sum of rewards
   fault: jax.Array    # (n,) bool: a physics fault in the episode (kept out of the means)
-  strategy: jax.Array  # (n,) int32: code of evaluation.behaviour.STRATEGIES (-1: no box)
+  strategy: jax.Array  # (n,) int32: code of mjx_envs.behaviour.BEHAVIOURS (-1: no box)
 
   def clean_sum(self, x):
     """Sum of x over the episodes without a physics fault."""
@@ -95,7 +94,7 @@ def rollout(env, policy: Policy, key, n_explore: int, n_test: int, progress, cfg
     u = policy.act(state.obs["observation"], state.obs["desired_goal"])
     u = exploration_actions(k, u, noise_std, random_eps, cfg)
     nxt = constrain(jax.vmap(env.step)(state, u))
-    test_flags = {f: nxt.info[f][n_explore:] for f in BEHAVIOUR_FLAGS if f in nxt.info}
+    test_flags = {f: nxt.info[f][n_explore:] for f in INFO_KEYS if f in nxt.info}
     return nxt, (state.obs["observation"], state.obs["achieved_goal"], u, nxt.reward,
                  test_flags)
 

@@ -5,7 +5,7 @@
 Per scene and backend, one vmapped batch runs the scripted grab and push, the press-and-release
 punch at the box centre and 5, 10, 15 mm before it, and 64 punches pressed over the box top
 (an 8 x 8 grid within +-15 mm of its centre in x and y). Per scripted episode it prints the label
-of evaluation/behaviour.py, the box's peak height above its rest and where it ends in x; for
+of mjx_envs/behaviour.py, the box's peak height above its rest and where it ends in x; for
 the 64 presses, the share that crossed the barrier's far side and the mean peak height. Each
 row of another backend is checked against native's: the same label and a peak within
 PEAK_REL; for the presses, the crossed share within SHARE_ABS and the mean peak within
@@ -27,7 +27,7 @@ import tyro
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 import mjx_envs  # noqa: E402
 from bench import scripted  # noqa: E402
-from evaluation import behaviour  # noqa: E402
+from mjx_envs import behaviour  # noqa: E402
 from mjx_envs.config import parse_overrides  # noqa: E402
 
 BOX_XY = (0.10, 0.0)
@@ -36,7 +36,7 @@ GRID = np.linspace(-0.015, 0.015, 8)  # press offsets of the distribution, per a
 PEAK_REL = 0.2   # peak heights agree within 20% of native's
 SHARE_ABS = 0.1  # crossed shares agree within 0.1
 DISTRIBUTION = "64 presses"
-PUNCH = behaviour.STRATEGIES.index("punch")
+PUNCH = behaviour.BEHAVIOURS.index("punch")
 
 
 @dataclasses.dataclass
@@ -71,7 +71,7 @@ def run(scene: str, backend: str, overrides: dict) -> list[dict]:
   base = {"scene": scene, "backend": env.backend, "overrides": overrides,
           "device": jax.devices()[0].device_kind}
   rows = [{**base, "episode": name,
-           "strategy": behaviour.STRATEGIES[int(s["strategy"][i])],
+           "strategy": behaviour.BEHAVIOURS[int(s["strategy"][i])],
            "box_peak_height": round(float(s["box_peak_height"][i]), 4),
            "box_final_x": round(float(s["box_final_x"][i]), 3),
            "crossed_barrier": bool(s["crossed_barrier"][i])}

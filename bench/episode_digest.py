@@ -18,7 +18,7 @@ import tyro
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from evaluation import tables  # noqa: E402
-from evaluation.behaviour import STRATEGIES  # noqa: E402
+from mjx_envs.behaviour import BEHAVIOURS  # noqa: E402
 
 
 @dataclasses.dataclass
@@ -52,7 +52,7 @@ def by_x_rows(table: dict, bins: int) -> list[dict]:
     n, wins = int(m.sum()), int((m & success).sum())
     row = {"x_low": round(edges[b], 4), "x_high": round(edges[b + 1], 4), "episodes": n,
            "success_rate": round(wins / n, 4) if n else float("nan")}
-    for s in STRATEGIES:
+    for s in BEHAVIOURS:
       row[f"share_{s}"] = round(float((m & (strategy == s)).sum()) / n, 4) if n else float("nan")
       row[f"success_share_{s}"] = (round(float((m & success & (strategy == s)).sum()) / wins, 4)
                                    if wins else float("nan"))
@@ -73,7 +73,7 @@ def main(args: Args) -> None:
   n = len(table["episode"])
   pick = np.sort(np.random.default_rng(args.seed).permutation(n)[:args.keep])
   tables.write_parquet({k: np.asarray(v)[pick] if k != "strategy" else
-                        np.array([STRATEGIES.index(s) for s in np.asarray(v)[pick]])
+                        np.array([BEHAVIOURS.index(s) for s in np.asarray(v)[pick]])
                         for k, v in table.items()}, Path(f"{args.out_prefix}_episodes.parquet"))
 
 

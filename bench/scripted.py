@@ -10,7 +10,7 @@ import jax.numpy as jnp
 import numpy as np
 
 import mjx_envs
-from evaluation import behaviour
+from mjx_envs import behaviour
 
 
 @functools.lru_cache(maxsize=None)

@@ -9,8 +9,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from evaluation.behaviour import episode_summary
-from mjx_envs.readout import INFO_KEYS as FLAG_NAMES  # the env's per-step flags
+from mjx_envs.behaviour import episode_summary
+from mjx_envs.readout import INFO_KEYS
 
 
 def make_chunk_fn(env, chunk: int, record: bool = False, constrain=lambda x: x,
@@ -28,7 +28,7 @@ def make_chunk_fn(env, chunk: int, record: bool = False, constrain=lambda x: x,
     def body(state, _):
       u = policy.act(state.obs["observation"], state.obs["desired_goal"])
       nxt = constrain(jax.vmap(env.step)(state, u))
-      flags = {k: nxt.info[k] for k in FLAG_NAMES}
+      flags = {k: nxt.info[k] for k in INFO_KEYS}
       out = (flags, nxt.obs["achieved_goal"], nxt.reward)
       if record:
         out = out + (state.obs["observation"], u)

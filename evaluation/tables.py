@@ -8,7 +8,7 @@ from pathlib import Path
 
 import numpy as np
 
-from evaluation.behaviour import STRATEGIES
+from mjx_envs.behaviour import BEHAVIOURS
 
 COLUMNS = ("episode", "target_x", "target_y", "target_distance", "box_x0", "box_y0", "return",
            "success", "first_success_step", "steps_left", "attempts", "strategy",
@@ -21,7 +21,7 @@ def to_table(columns: dict):
   for name in COLUMNS:
     v = np.asarray(columns[name])
     if name == "strategy":
-      data[name] = pa.array([STRATEGIES[int(c)] for c in v], pa.string())
+      data[name] = pa.array([BEHAVIOURS[int(c)] for c in v], pa.string())
     elif name in ("success", "crossed_barrier", "fell_in_ditch", "physics_fault"):
       data[name] = pa.array(v.astype(bool))
     elif name in ("episode", "first_success_step", "steps_left", "attempts"):
@@ -53,7 +53,7 @@ def summary_rows(table: dict) -> list[dict]:
   clean = ~fault
   n_clean = int(clean.sum())
   rows = []
-  for name in STRATEGIES + ("all",):
+  for name in BEHAVIOURS + ("all",):
     m = clean if name == "all" else clean & (strategy == name)
     n = int(m.sum())
     rows.append({"strategy": name, "episodes": n,

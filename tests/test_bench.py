@@ -146,12 +146,12 @@ def test_episode_digest_bins_target_x_and_keeps_a_subset(tmp_path):
   import numpy as np
   import episode_digest
   from evaluation import tables
-  from evaluation.behaviour import STRATEGIES
+  from mjx_envs.behaviour import BEHAVIOURS
   n = 400
   far = np.arange(n) >= n // 2
   x = np.where(far, 0.50, 0.26) + np.linspace(0, 0.04, n)  # two clusters, one per bin
   # near targets: grabs that all succeed; far ones: punches, half of them succeed; one fault
-  strategy = np.where(far, STRATEGIES.index("punch"), STRATEGIES.index("grab"))
+  strategy = np.where(far, BEHAVIOURS.index("punch"), BEHAVIOURS.index("grab"))
   success = ~far | (np.arange(n) % 2 == 0)
   fault = np.zeros(n, bool)
   fault[0] = True

@@ -39,7 +39,7 @@ def _episodes(rng, env, good=True):
     rate = rate[::-1]
   success = rng.random(N_EP) < rate
   far = x > np.median(x)
-  strategy = np.where(far == good, 2, 3)  # punch far, grab near (codes of STRATEGIES)
+  strategy = np.where(far == good, 2, 3)  # punch far, grab near (codes of BEHAVIOURS)
   attempts = rng.choice([1, 2, 3], N_EP, p=[0.6, 0.3, 0.1])
   first = np.where(success, 8 * attempts + rng.integers(0, 5, N_EP), -1)
   return {"episode": np.arange(N_EP), "target_x": x, "target_y": rng.uniform(-0.1, 0.1, N_EP),

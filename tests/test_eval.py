@@ -11,13 +11,14 @@ import jax
 import numpy as np
 import pytest
 
-from evaluation import behaviour, figures, tables
+from evaluation import figures, tables
+from mjx_envs import behaviour
 from tiny_runs import train_args
 from bench.scripted import (episode_records, grab_plan, native_env, punch_plan, push_plan,
                                  reset_with_box, run_script_fingers)
 
 ROOT = Path(__file__).resolve().parents[1]
-STRATEGY = {name: code for code, name in enumerate(behaviour.STRATEGIES)}
+STRATEGY = {name: code for code, name in enumerate(behaviour.BEHAVIOURS)}
 
 
 def _summary(env, plan, box_xy=(0.10, 0.0)):
@@ -86,10 +87,10 @@ def test_table_roundtrip_and_summary(tmp_path):
   tables.write_parquet(cols, tmp_path / "e.parquet")
   t = tables.read_parquet(tmp_path / "e.parquet")
   assert tuple(t) == tables.COLUMNS
-  assert set(t["strategy"]) <= set(behaviour.STRATEGIES)
+  assert set(t["strategy"]) <= set(behaviour.BEHAVIOURS)
   rows = {r["strategy"]: r for r in tables.write_summary(t, tmp_path / "s.csv")}
   assert rows["all"]["episodes"] == 40 and rows["physics_fault"]["episodes"] == 0
-  assert sum(rows[s]["episodes"] for s in behaviour.STRATEGIES) == 40
+  assert sum(rows[s]["episodes"] for s in behaviour.BEHAVIOURS) == 40
   assert rows["all"]["success_rate"] == pytest.approx(np.mean(cols["success"]), abs=1e-4)
 
 

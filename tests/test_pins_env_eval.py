@@ -3,7 +3,7 @@ layout by name, is_success and done, behaviour labels of synthetic flag sequence
 columns and the summary table's names.
 
 Only the native backend is stepped (no MJX compile); labels and tables are checked on flag
-sequences built by hand, whose labels follow from the definitions in evaluation/behaviour.py.
+sequences built by hand, whose labels follow from the definitions in mjx_envs/behaviour.py.
 """
 
 import jax
@@ -13,12 +13,12 @@ import pytest
 
 import mjx_envs
 from agents import normalizer
-from evaluation import behaviour, tables
 from agents.policy import Policy
-from evaluation.sweep import FLAG_NAMES, make_chunk_fn
-from mjx_envs import readout
+from evaluation import tables
+from evaluation.sweep import make_chunk_fn
+from mjx_envs import behaviour, readout
 
-CODE = {name: code for code, name in enumerate(behaviour.STRATEGIES)}
+CODE = {name: code for code, name in enumerate(behaviour.BEHAVIOURS)}
 
 
 # Observation layout by name ----------------------------------------------------------------------
@@ -142,7 +142,7 @@ class Episode:
   """Per-step flags (after each step) and box positions (reset first) built by hand."""
 
   def __init__(self):
-    self.flags = {k: np.zeros(T, bool) for k in FLAG_NAMES}
+    self.flags = {k: np.zeros(T, bool) for k in readout.INFO_KEYS}
     self.flags["box_on_table"][:] = True
     self.box = np.tile(np.array([0.10, 0.0, REST], np.float32), (T + 1, 1))
 
@@ -210,7 +210,7 @@ CASES = {
 def test_behaviour_label_of_a_synthetic_episode(case):
   make, strategy, attempts, success, first = CASES[case]
   s = make().summary()
-  assert behaviour.STRATEGIES[int(s["strategy"])] == strategy
+  assert behaviour.BEHAVIOURS[int(s["strategy"])] == strategy
   assert int(s["attempts"]) == attempts
   assert bool(s["success"]) == success  # the last step's
   assert int(s["first_success_step"]) == first
@@ -221,7 +221,7 @@ def test_crossing_the_barrier_without_a_grasp_is_a_punch():
   ep = Episode().touch(range(4, 6))
   ep.flags["crossed_barrier"][8:] = True
   s = ep.summary()
-  assert behaviour.STRATEGIES[int(s["strategy"])] == "punch" and bool(s["crossed_barrier"])
+  assert behaviour.BEHAVIOURS[int(s["strategy"])] == "punch" and bool(s["crossed_barrier"])
 
 
 # The summary table's names -----------------------------------------------------------------------
@@ -251,8 +251,8 @@ def test_table_and_summary_name_each_strategy_by_its_label(tmp_path):
   back = tables.read_parquet(tmp_path / "e.parquet")
   assert list(back["strategy"]) == expected
   rows = tables.summary_rows(back)
-  assert [r["strategy"] for r in rows[:len(behaviour.STRATEGIES) + 1]] == \
-      list(behaviour.STRATEGIES) + ["all"]
+  assert [r["strategy"] for r in rows[:len(behaviour.BEHAVIOURS) + 1]] == \
+      list(behaviour.BEHAVIOURS) + ["all"]
   by = {r["strategy"]: r for r in rows}
   assert (by["grab"]["episodes"], by["grab"]["success_rate"]) == (1, 1.0)
   assert (by["push"]["episodes"], by["push"]["success_rate"]) == (2, 0.0)

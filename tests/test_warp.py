@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 
 import mjx_envs
-from evaluation import behaviour
+from mjx_envs import behaviour
 from bench.scripted import (approach_and_push, batch_summaries, episode_records, grab_plan,
                                  native_env, punch_plan, reset_with_box, run_script_fingers)
 
@@ -64,7 +64,7 @@ def test_scripted_grab_gets_the_native_label(warp_env):
     summaries[env.backend] = behaviour.episode_summary(flags, box_pos, reward,
                                                        env.scene.box_rest_z)
   warp, native = summaries["warp"], summaries["native"]
-  assert behaviour.STRATEGIES[int(warp["strategy"])] == "grab"
+  assert behaviour.BEHAVIOURS[int(warp["strategy"])] == "grab"
   for k in ("strategy", "attempts", "crossed_barrier"):
     assert int(warp[k]) == int(native[k]), k
   assert abs(float(warp["box_peak_height"]) - float(native["box_peak_height"])) < 0.02
@@ -75,7 +75,7 @@ def test_punches_launch_the_box_as_native_does(warp_env):
   warp, native = (batch_summaries(env, plans, (0.10, 0.0))
                   for env in (warp_env, native_env("wall")))
   for i, dx in enumerate(PRESS_OFFSETS):
-    assert behaviour.STRATEGIES[int(native["strategy"][i])] == "punch", dx
+    assert behaviour.BEHAVIOURS[int(native["strategy"][i])] == "punch", dx
     assert int(warp["strategy"][i]) == int(native["strategy"][i]), dx
     assert bool(warp["crossed_barrier"][i]) == bool(native["crossed_barrier"][i]), dx
     peak, ref = float(warp["box_peak_height"][i]), float(native["box_peak_height"][i])

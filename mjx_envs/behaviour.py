@@ -24,7 +24,8 @@ from __future__ import annotations
 import jax
 import jax.numpy as jnp
 
-STRATEGIES = ("none", "push", "punch", "grab")  # code = index
+# the labels, code = index (file columns call the label "strategy", as the paper does)
+BEHAVIOURS = ("none", "push", "punch", "grab")
 LAUNCH_HEIGHT = 0.01
 PUSH_DISTANCE = 0.01
 
