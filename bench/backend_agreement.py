@@ -26,8 +26,7 @@ import tyro
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 import mjx_envs  # noqa: E402
-from bench import scripted  # noqa: E402
-from mjx_envs import behaviour  # noqa: E402
+from mjx_envs import behaviour, scripted  # noqa: E402
 from mjx_envs.config import parse_overrides  # noqa: E402
 
 BOX_XY = (0.10, 0.0)

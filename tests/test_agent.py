@@ -10,7 +10,7 @@ from flax import struct
 from agents import her, losses, normalizer, replay
 from agents.config import AgentConfig
 from agents.training import DDPGHER
-from bench.scripted import native_env
+from mjx_envs.scripted import native_env
 from tiny_runs import metric_rows, tiny_args
 
 T = 10

@@ -3,17 +3,15 @@ is asserted)."""
 
 import csv
 import json
-import sys
 from pathlib import Path
 
 import pytest
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "bench"))
-
-import compile_epoch  # noqa: E402
-import env_throughput  # noqa: E402
-import train_throughput  # noqa: E402
-from agents.config import AgentConfig  # noqa: E402
+# the bench scripts import as modules: pyproject.toml puts bench/ on pytest's pythonpath
+import compile_epoch
+import env_throughput
+import train_throughput
+from agents.config import AgentConfig
 
 
 TINY_AGENT = AgentConfig(num_envs=2, num_test_envs=1, batch_size=16, n_batches=2, buffer_size=500)
@@ -59,7 +57,7 @@ def test_train_throughput_update_only_times_the_gradient_steps(capsys):
 def test_update_profile_times_each_stage_against_the_matmul_yardstick(capsys):
   import update_profile
   from agents.training import DDPGHER
-  from bench.scripted import native_env
+  from mjx_envs.scripted import native_env
   env = native_env("reach")
   # reach: observation 10, goal 3, action 4; hidden 256 x 3 (the default)
   agent = DDPGHER(env, TINY_AGENT)

@@ -9,8 +9,8 @@ import pytest
 import mjx_envs
 from mjx_envs import readout, sampling
 from mjx_envs.scene import BOX_HALF, GRIPPER_QUAT, TABLE_TOP_Z
-from bench.scripted import (box_positions, grip_positions, native_env, reset_with_box,
-                                 run_script)
+from mjx_envs.scripted import (box_positions, grip_positions, native_env, reset_with_box,
+                               run_script)
 
 N_ENVS = 3
 

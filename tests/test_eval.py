@@ -14,8 +14,8 @@ import pytest
 from evaluation import figures, tables
 from mjx_envs import behaviour
 from tiny_runs import train_args
-from bench.scripted import (episode_records, grab_plan, native_env, punch_plan, push_plan,
-                                 reset_with_box, run_script_fingers)
+from mjx_envs.scripted import (episode_records, grab_plan, native_env, punch_plan, push_plan,
+                               reset_with_box, run_script_fingers)
 
 ROOT = Path(__file__).resolve().parents[1]
 STRATEGY = {name: code for code, name in enumerate(behaviour.BEHAVIOURS)}

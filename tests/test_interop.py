@@ -3,8 +3,6 @@ check_env) and Stable-Baselines3 (check_env, the side-by-side bench), on the nat
 
 import functools
 import json
-import sys
-from pathlib import Path
 
 import gymnasium  # a test dependency (the test extra): never skipped
 import jax
@@ -246,8 +244,7 @@ def test_sb3_baseline_bench_runs_sb3_and_writes_json(tmp_path):
 
 
 def sb3_bench():
-  sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "bench"))
-  import sb3_baseline
+  import sb3_baseline  # bench/ is on pytest's pythonpath (pyproject.toml)
   return sb3_baseline
 
 

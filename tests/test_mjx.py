@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 import mjx_envs
-from bench.scripted import approach_and_push, native_env
+from mjx_envs.scripted import approach_and_push, native_env
 
 N_ENVS = 2
 N_STEPS = 14

@@ -15,7 +15,7 @@ from agents import checkpoint, her, replay
 from agents.config import AgentConfig
 from agents.rollout import rollout
 from agents.training import DDPGHER
-from bench.scripted import native_env
+from mjx_envs.scripted import native_env
 from mjx_envs import reward
 from tiny_runs import tiny_args
 

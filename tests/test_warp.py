@@ -13,8 +13,8 @@ import pytest
 
 import mjx_envs
 from mjx_envs import behaviour
-from bench.scripted import (approach_and_push, batch_summaries, episode_records, grab_plan,
-                                 native_env, punch_plan, reset_with_box, run_script_fingers)
+from mjx_envs.scripted import (approach_and_push, batch_summaries, episode_records, grab_plan,
+                               native_env, punch_plan, reset_with_box, run_script_fingers)
 
 N_ENVS = 2
 N_STEPS = 14

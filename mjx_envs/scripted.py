@@ -1,5 +1,6 @@
 """Scripted gripper episodes with known outcomes: the reference behaviours of the label tests
-and of `bench/backend_agreement.py` (one env, or a vmapped batch where said)."""
+and of `bench/backend_agreement.py` (one env, or a vmapped batch where said). Stepped from
+Python, one env step per call: for tests and benches, not for training."""
 
 from __future__ import annotations
 
