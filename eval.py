@@ -266,14 +266,15 @@ def render_videos(env, records, picks, out: Path) -> None:
 
 
 def compare(args: CompareArgs) -> int:
+  from agents.metrics import MetricsError, read_metrics
   from evaluation import figures, tables
   runs = distinct_runs(args.run_dirs)
   for r in runs:
     if not (r / "metrics.csv").exists():
       raise EvalError(f"{r} has no metrics.csv")
     try:
-      columns = tables.read_metrics(r / "metrics.csv")
-    except tables.MetricsError as e:
+      columns = read_metrics(r / "metrics.csv")
+    except MetricsError as e:
       raise EvalError(str(e)) from None
     if args.column not in columns:
       raise EvalError(f"--column {args.column!r} is not in {r / 'metrics.csv'}; its columns: "
@@ -305,7 +306,7 @@ def claims(args: ClaimsArgs) -> int:
   """The paper's claims C1-C8, each measured and judged (evaluation/claims.py)."""
   from agents.run_config import ConfigError
   from evaluation import claims as paper_claims
-  from evaluation.tables import MetricsError
+  from agents.metrics import MetricsError
   runs = distinct_runs(args.run_dirs)
   for r in runs:
     for name in ("config.json", "metrics.csv"):

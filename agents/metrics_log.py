@@ -1,5 +1,5 @@
-"""metrics.csv, TensorBoard events and the progress line of a run directory, and metrics.csv
-read back row by row with every line that is not a whole row named."""
+"""metrics.csv and TensorBoard events of a run directory, written row by row, made to agree
+with a checkpoint on a resume; and the progress line. What the rows hold is agents/metrics.py's."""
 
 from __future__ import annotations
 
@@ -8,62 +8,8 @@ import math
 import os
 from pathlib import Path
 
+from agents.metrics import COLUMNS, csv_row, read_rows
 from mjx_envs.behaviour import BEHAVIOURS
-
-# strategy columns: shares of the epoch's test episodes by the labels of
-# mjx_envs/behaviour.py, and the shares that succeeded with each (empty without a box)
-STRATEGY_COLUMNS = [f"{kind}_{s}" for kind in ("share", "success") for s in BEHAVIOURS]
-COLUMNS = (["epoch", "env_steps", "wall_time", "test_success", "test_return", "train_success",
-            "train_return", "critic_loss", "actor_loss", "q_mean", "physics_faults",
-            "steps_per_s"] + STRATEGY_COLUMNS)
-# cells every row must fill (the others are empty where nothing was measured)
-FILLED = ("epoch", "env_steps", "wall_time")
-
-
-def _row_fault(fields: list[str], header: list[str]) -> str | None:
-  """Why a line's fields are not a row of metrics.csv, None if they are."""
-  if len(fields) != len(header):
-    return f"{len(fields)} fields where the header has {len(header)}"
-  row = dict(zip(header, fields))
-  for k in FILLED:
-    if k in row and row[k] == "":
-      return f"no {k}"
-  if not row.get("epoch", "").isdigit() or int(row["epoch"]) < 1:
-    return f"epoch {row.get('epoch')!r} is not a whole number >= 1"
-  for k, v in row.items():
-    if k in COLUMNS and v != "":
-      try:
-        float(v)
-      except ValueError:
-        return f"{k} {v[:20]!r} is not a number"
-  return None
-
-
-def read_rows(path: Path):
-  """(rows as dicts, faults, cut) of a metrics.csv: faults name each line that is not a whole
-  row ("line 7: 3 fields where the header has 20"); cut: whether the last line lacks its line
-  end (a write cut off, or one under way)."""
-  text = Path(path).read_text()
-  lines = text.splitlines()
-  faults = []
-  if not lines:
-    return [], ["it is empty"], False
-  header = next(csv.reader([lines[0]]), [])
-  first = 2
-  if "epoch" not in header:  # no header: the rows are read against this version's columns
-    faults.append("it has no header row")
-    header, first = COLUMNS, 1
-  rows = []
-  for n, line in enumerate(lines[first - 1:], start=first):
-    if not line.strip():
-      continue
-    fields = next(csv.reader([line]), [])
-    fault = _row_fault(fields, header)
-    if fault:
-      faults.append(f"line {n}: {fault}")
-    else:
-      rows.append(dict(zip(header, fields)))
-  return rows, faults, bool(text) and not text.endswith("\n")
 
 
 def span(epochs: list[int]) -> str:
@@ -127,9 +73,7 @@ class MetricsLog:
 
   def append(self, epoch: int, env_steps: int, wall_time: float, metrics: dict,
              steps_per_s: float) -> dict:
-    row = {"epoch": epoch, "env_steps": env_steps, "wall_time": round(wall_time, 3),
-           "steps_per_s": round(steps_per_s, 1)}
-    row.update({k: metrics[k] for k in COLUMNS if k in metrics})
+    row = csv_row(epoch, env_steps, wall_time, steps_per_s, metrics)  # an unknown key: error
     with self.path.open("a", newline="") as f:
       csv.DictWriter(f, COLUMNS).writerow(row)
     self._tensorboard(row)
@@ -159,8 +103,8 @@ def progress_line(row: dict, n_epochs: int, total_steps: int) -> str:
   eta = (total_steps - row["env_steps"]) / max(rate, 1e-9)
   bar = "#" * int(20 * done) + "." * (20 - int(20 * done))
   shares = ""
-  if "share_punch" in row:
-    shares = " | " + " ".join(f"{s} {row['share_' + s]:.2f}" for s in ("punch", "grab", "push"))
+  if f"share_{BEHAVIOURS[-1]}" in row:  # an env with a box: its test episodes' labels
+    shares = " | " + " ".join(f"{b} {row['share_' + b]:.2f}" for b in BEHAVIOURS if b != "none")
   test = (f"test success {row['test_success']:.3f} return {row['test_return']:.1f}"
           if math.isfinite(row.get("test_success", math.nan)) else
           "test success - (no episode without a physics fault)")

@@ -33,7 +33,7 @@ def _child(main, args, log_path: str) -> None:
 
 def _last_row(run_dir: Path) -> dict | None:
   """The last whole row of a seed's metrics.csv (a line being written is none)."""
-  from agents.metrics_log import read_rows
+  from agents.metrics import read_rows
   try:
     rows = read_rows(run_dir / "metrics.csv")[0]
   except (OSError, UnicodeDecodeError):

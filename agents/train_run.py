@@ -370,13 +370,10 @@ def run_interruptible(epoch_fn, ts, poll_s: float = 0.05):
 
 
 def check_finite(m: dict, epoch: int, last_saved) -> None:
-  """Non-finite weights, or losses of cycles that learned (an epoch in which every episode
-  faulted has none: its losses are NaN by design), end the run."""
-  learned = m.get("learned_cycles", 1) > 0
-  bad = [f"{k}={m[k]}" for k in ("critic_loss", "actor_loss", "q_mean")
-         if learned and k in m and not math.isfinite(m[k])]
-  if not m.get("params_finite", 1.0):
-    bad.append("non-finite network weights")
+  """Non-finite weights, or a non-finite metric that must be finite (agents/metrics.py), end
+  the run."""
+  from agents.metrics import divergence
+  bad = divergence(m)
   if bad:
     kept = (f"the last good checkpoint is epoch {last_saved} (--resume continues from it)"
             if last_saved else "no checkpoint was saved")

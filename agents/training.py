@@ -11,19 +11,13 @@ from flax import struct
 
 from agents import her, losses, normalizer, replay, sharding
 from agents.config import AgentConfig
+from agents.metrics import reduce_cycles
 from agents.networks import Actor, Critic
 from agents.policy import Policy
 from agents.rollout import rollout, strategy_sums
 
 
 REPLAY_ALIGN = 8
-# cycle metrics summed over the clean episodes of the exploration (train_*) and the test
-# episodes (the others); an epoch divides their sums by its clean episodes of that kind
-TRAIN_SUMS = ("train_success", "train_return")
-# the gradient steps' losses: the cycles' means, over the cycles that had a replay to learn from
-LOSSES = ("critic_loss", "actor_loss", "q_mean")
-# counts over the epoch's cycles
-COUNTS = ("physics_faults", "train_episodes", "test_episodes", "learned_cycles")
 
 
 @struct.dataclass
@@ -46,11 +40,6 @@ def optimizer(lr: float, max_grad_norm: float) -> optax.GradientTransformation:
   """Adam, after clipping the gradient to max_grad_norm (global norm) where it is > 0."""
   adam = optax.adam(lr)
   return optax.chain(optax.clip_by_global_norm(max_grad_norm), adam) if max_grad_norm else adam
-
-
-def mean_over(values, n):
-  """values' sum over n (a count), NaN where n is 0."""
-  return jnp.where(n > 0, values.sum() / jnp.maximum(n, 1), jnp.nan)
 
 
 class DDPGHER:
@@ -241,7 +230,8 @@ class DDPGHER:
     ts, upd_metrics = jax.lax.scan(step, ts, jax.random.split(k_upd, cfg.n_batches),
                                    unroll=cfg.update_unroll)
     metrics = {k: v.mean() for k, v in upd_metrics.items()}
-    # sums and counts: the epoch divides once, so that every clean episode weighs the same
+    # sums and counts (agents/metrics.py): the epoch divides once, so that every clean
+    # episode weighs the same
     metrics["learned_cycles"] = (ts.replay.size > 0).astype(jnp.int32)
     metrics["train_success"] = stats.clean_sum(stats.success)
     metrics["train_return"] = stats.clean_sum(stats.ret)
@@ -269,15 +259,7 @@ class DDPGHER:
     self.trace_count += 1
     ts, cycle_metrics = jax.lax.scan(lambda s, _: self.cycle(s), ts, None,
                                      length=self.cfg.n_cycles)
-    totals = {k: v.sum() for k, v in cycle_metrics.items() if k not in LOSSES}
-    metrics = {k: totals[k] for k in COUNTS if k in totals}
-    learned = cycle_metrics["learned_cycles"]
-    for k in LOSSES:
-      metrics[k] = mean_over(cycle_metrics[k] * learned, learned.sum())
-    for k, total in totals.items():
-      if k not in COUNTS:
-        n = totals["train_episodes" if k in TRAIN_SUMS else "test_episodes"]
-        metrics[k] = mean_over(total, n)
+    metrics = reduce_cycles(cycle_metrics)  # by each metric's reduction (agents/metrics.py)
     metrics["params_finite"] = self.params_finite(ts)
     return ts, metrics
 

@@ -20,7 +20,7 @@ import numpy as np  # noqa: E402
 import tyro  # noqa: E402
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-from evaluation.tables import read_metrics  # noqa: E402
+from agents.metrics import read_metrics  # noqa: E402
 
 
 @dataclasses.dataclass

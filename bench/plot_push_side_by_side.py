@@ -21,7 +21,7 @@ import matplotlib.pyplot as plt  # noqa: E402
 import tyro  # noqa: E402
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-from evaluation.tables import read_metrics  # noqa: E402
+from agents.metrics import read_metrics  # noqa: E402
 
 
 @dataclasses.dataclass

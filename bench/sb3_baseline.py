@@ -28,7 +28,6 @@ JSON to --out and stdout; SB3's curve is also written to --out after each of its
 
 from __future__ import annotations
 
-import csv
 import dataclasses
 import datetime
 import json
@@ -43,6 +42,7 @@ import tyro
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 import mjx_envs  # noqa: E402
+from agents.metrics import read_rows  # noqa: E402
 
 
 @dataclasses.dataclass
@@ -104,7 +104,7 @@ def run_ours(args: Args) -> dict:
     wall, cpu = time.perf_counter() - t0, time.process_time() - c0
     if rc:
       raise SystemExit(f"train.py exited with {rc}")
-    rows = list(csv.DictReader((run_dir / "metrics.csv").open()))
+    rows = read_rows(run_dir / "metrics.csv")[0]
     compile_s = float((run_dir / "compile_times.csv").read_text().split(",")[1])
     cfg = json.loads((run_dir / "config.json").read_text())
   env_steps = int(rows[-1]["env_steps"])

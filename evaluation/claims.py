@@ -17,6 +17,7 @@ from pathlib import Path
 
 import numpy as np
 
+from agents.metrics import read_metrics
 from evaluation import tables
 
 MAIN = ("wall", "ditch", "wall_target_near")
@@ -42,7 +43,7 @@ class Claim:
 
 def load_runs(run_dirs, eval_dir: str = "eval") -> list[Run]:
   """The runs read back; an invalid config.json (agents.run_config.ConfigError) or metrics.csv
-  (tables.MetricsError) raises its one-line error."""
+  (agents.metrics.MetricsError) raises its one-line error."""
   from agents.run_config import read_config
   runs = []
   for d in map(Path, run_dirs):
@@ -53,7 +54,7 @@ def load_runs(run_dirs, eval_dir: str = "eval") -> list[Run]:
       t = tables.read_parquet(path)
       keep = ~np.asarray(t.get("physics_fault", np.zeros(len(t["success"]))), bool)
       episodes = {k: np.asarray(v)[keep] for k, v in t.items()}
-    runs.append(Run(d.name, cfg["env"], tables.read_metrics(d / "metrics.csv"), episodes))
+    runs.append(Run(d.name, cfg["env"], read_metrics(d / "metrics.csv"), episodes))
   return runs
 
 

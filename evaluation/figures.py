@@ -10,6 +10,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
+from agents.metrics import read_metrics  # noqa: E402
 from evaluation import tables  # noqa: E402
 
 COLORS = {"grab": "tab:blue", "punch": "tab:orange", "push": "tab:green", "none": "tab:gray"}
@@ -90,7 +91,7 @@ def training_curves(run_dirs: list[Path], path: Path, column: str = "test_return
   """Fig. 5a: a column of metrics.csv against env steps, one line per run."""
   fig, ax = plt.subplots(figsize=(6, 4))
   for run in run_dirs:
-    cols = tables.read_metrics(Path(run) / "metrics.csv")
+    cols = read_metrics(Path(run) / "metrics.csv")
     ax.plot(cols["env_steps"], cols[column], label=Path(run).name)
   ax.set_xlabel("env steps")
   ax.set_ylabel(column.replace("_", " "))

@@ -1,5 +1,4 @@
-"""The per-episode table (Parquet), its summary by strategy (CSV), and a run's metrics.csv read
-back as columns."""
+"""The per-episode table (Parquet) and its summary by strategy (CSV)."""
 
 from __future__ import annotations
 
@@ -74,38 +73,3 @@ def write_summary(table: dict, path: Path) -> list[dict]:
     w.writeheader()
     w.writerows(rows)
   return rows
-
-
-class MetricsError(ValueError):
-  """A metrics.csv that cannot be read as a training curve; the message is one line."""
-
-
-def read_metrics(path: Path, warn=None) -> dict:
-  """A metrics.csv (train.py's per-epoch log) as {column: array}: numbers as floats (empty
-  cells NaN), other columns as strings. A last line cut short (a training writing it) is left
-  out with a note through `warn` (default: stderr); any other line that is not a whole row, an
-  empty or header-only file is a MetricsError."""
-  import sys
-  from agents.metrics_log import read_rows
-  path = Path(path)
-  warn = warn or (lambda msg: print(msg, file=sys.stderr))
-  try:
-    rows, faults, cut = read_rows(path)
-  except (OSError, UnicodeDecodeError) as e:
-    raise MetricsError(f"{path} cannot be read ({type(e).__name__}: {e})") from None
-  n_lines = len(path.read_text().splitlines())
-  if cut and faults and faults[-1].startswith(f"line {n_lines}:"):
-    warn(f"{path}: its last line is cut short (being written?): left out")
-    faults = faults[:-1]
-  if faults:
-    raise MetricsError(f"{path} is damaged: {'; '.join(faults)}")
-  if not rows:
-    raise MetricsError(f"{path} holds no epochs (a header alone)")
-  cols = {}
-  for k in rows[0]:
-    vals = [r[k] for r in rows]
-    try:
-      cols[k] = np.array([float(v) if v != "" else np.nan for v in vals])
-    except ValueError:
-      cols[k] = np.array(vals)
-  return cols

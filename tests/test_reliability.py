@@ -366,12 +366,28 @@ def test_a_fully_faulty_run_reports_no_metrics_and_stops_on_its_fault_share(tmp_
 
 
 def test_epoch_means_weigh_every_clean_episode_alike():
-  from agents.training import mean_over
+  from agents.metrics import mean_over
   # cycles with 2 and 1 clean episodes (successes 2 and 0): 2/3, not the cycles' mean 1/2
   sums, counts = jnp.array([2.0, 0.0]), jnp.array([2, 1])
   assert float(mean_over(sums, counts.sum())) == pytest.approx(2 / 3)
   assert np.isnan(float(mean_over(jnp.zeros(2), jnp.array(0))))
 
+
+
+def test_a_metric_the_registry_does_not_name_is_an_error(tmp_path):
+  """A misspelt or new metric fails loudly in the epoch program and in the log, never dropped."""
+  from agents.metrics import COLUMNS, METRICS, reduce_cycles
+  from agents.metrics_log import MetricsLog
+  assert len({m.name for m in METRICS}) == len(METRICS)
+  log = MetricsLog(tmp_path)
+  log.start()
+  with pytest.raises(KeyError, match="test_sucess"):
+    log.append(1, 10, 1.0, {"test_sucess": 0.5}, 1.0)
+  with pytest.raises(KeyError, match="wall_time"):  # the loop's, not the epoch's
+    reduce_cycles({"wall_time": jnp.zeros(2)})
+  row = log.append(1, 10, 1.0, {"test_success": 0.5, "test_episodes": 4.0}, 1.0)
+  assert "test_episodes" not in row and set(row) <= set(COLUMNS)
+  log.close()
 
 # Resume: the flags given -------------------------------------------------------------------------
 
@@ -406,14 +422,14 @@ def test_a_stray_checkpoint_folder_is_skipped_and_a_cut_metrics_csv_is_mended(tw
   import csv
   import eval as evaluate
   import train
-  from evaluation import tables
+  from agents.metrics import read_metrics
   run = _copy(two_epoch_run, tmp_path, "stray")
   (run / "checkpoints" / "7").mkdir()  # an empty step folder, later than the real ones
   assert evaluate.load_run(run, "native")[3] == 2
   text = (run / "metrics.csv").read_text()
   (run / "metrics.csv").write_text(text[:-30])  # cut mid-line
   # a reader leaves the cut line out, with a note; the resume drops it and names the gap
-  assert list(tables.read_metrics(run / "metrics.csv")["epoch"]) == [1.0]
+  assert list(read_metrics(run / "metrics.csv")["epoch"]) == [1.0]
   assert "cut short" in capsys.readouterr().err
   assert train.main(_tiny(run, total_steps=300, batch_size=128, resume=True)) == 0
   err = capsys.readouterr().err
@@ -425,7 +441,8 @@ def test_a_stray_checkpoint_folder_is_skipped_and_a_cut_metrics_csv_is_mended(tw
 
 def test_metrics_csv_agrees_with_the_checkpoint_after_any_edit(tmp_path):
   import csv
-  from agents.metrics_log import COLUMNS, MetricsLog
+  from agents.metrics import COLUMNS
+  from agents.metrics_log import MetricsLog
   log = MetricsLog(tmp_path)
   said = []
   assert log.resume(2, said.append) == 0.0  # deleted: said, a new file started
@@ -442,14 +459,14 @@ def test_metrics_csv_agrees_with_the_checkpoint_after_any_edit(tmp_path):
 
 def test_metrics_readers_give_one_line_for_damaged_files(two_epoch_run, tmp_path, capsys):
   import eval as evaluate
-  from evaluation import tables
+  from agents.metrics import MetricsError, read_metrics
   run = _copy(two_epoch_run, tmp_path, "damaged")
   header = (run / "metrics.csv").read_text().splitlines()[0]
   for text, says in ((header + "\n", "holds no epochs"), ("", "it is empty"),
                      (header + "\n1,2,3\n", "line 2: 3 fields")):
     (run / "metrics.csv").write_text(text)
-    with pytest.raises(tables.MetricsError, match=says):
-      tables.read_metrics(run / "metrics.csv")
+    with pytest.raises(MetricsError, match=says):
+      read_metrics(run / "metrics.csv")
     for cmd in (["claims", str(run), "--out", str(tmp_path / "c.csv")],
                 ["compare", str(run), "--out", str(tmp_path / "cmp")]):
       assert evaluate.main(cmd) == 2
