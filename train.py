@@ -13,7 +13,8 @@ if __name__ == "__main__":  # a Ctrl-C during JAX's start-up below is a stop req
   from agents.stop import install_stop
   install_stop()
 
-from agents.train_run import TrainArgs, cli, main, parse_args  # noqa: E402, F401
+from agents.train_run import cli, main  # noqa: E402, F401
+from agents.train_settings import TrainArgs, parse_args  # noqa: E402, F401
 
 if __name__ == "__main__":
   sys.exit(cli(sys.argv[1:]))

@@ -20,7 +20,7 @@ class ConfigError(ValueError):
 def setting_types() -> dict:
   """{setting: type hint} of the run's and the agent's settings as config.json holds them."""
   from agents.config import AgentConfig
-  from agents.train_run import TrainArgs
+  from agents.train_settings import TrainArgs
   hints = {k: v for k, v in typing.get_type_hints(TrainArgs).items() if k != "agent"}
   return {**hints, **typing.get_type_hints(AgentConfig), "backend": str}
 
