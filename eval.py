@@ -93,8 +93,8 @@ class EvalError(Exception):
 
 
 def load_run(run_dir: Path, backend: str, mesh=None, max_envs: int = 0, env_set=()):
-  """evaluation.runs.load_run, its errors as EvalError."""
-  from evaluation import runs
+  """agents.run_dir.load_run, its errors as EvalError."""
+  from agents import run_dir as runs
   try:
     return runs.load_run(run_dir, backend, mesh, max_envs, env_set)
   except runs.RunError as e:
@@ -103,8 +103,8 @@ def load_run(run_dir: Path, backend: str, mesh=None, max_envs: int = 0, env_set=
 
 def load_policy(run_dir: Path, backend: str, mesh=None, max_envs: int = 0, env_set=(),
                 allow_unverified: bool = False):
-  """evaluation.runs.load_policy (a run or an exported policy), its errors as EvalError."""
-  from evaluation import runs
+  """agents.run_dir.load_policy (a run or an exported policy), its errors as EvalError."""
+  from agents import run_dir as runs
   try:
     return runs.load_policy(run_dir, backend, mesh, max_envs, env_set, allow_unverified)
   except runs.RunError as e:
@@ -323,7 +323,7 @@ def claims(args: ClaimsArgs) -> int:
 
 
 def export(args: ExportArgs) -> int:
-  from evaluation import runs
+  from agents import run_dir as runs
   dst = Path(args.out)
   if dst.exists() and any(dst.iterdir()):
     raise EvalError(f"{dst} exists and is not empty (export writes a new directory)")
@@ -340,27 +340,15 @@ def slim(args: SlimArgs) -> int:
   """A GPU run's checkpoint holds its whole replay (GBs); eval.py reads only the weights and
   the normaliser. The copy keeps those and shrinks the replay to the smallest its settings
   allow (one cycle of episodes), empty; a --resume of the copy starts with that empty replay."""
-  import shutil
-  import jax
-  from agents import checkpoint
-  from agents.config import AgentConfig
-  from agents.training import DDPGHER
+  from agents import run_dir as runs
   src, dst = Path(args.run_dir), Path(args.out)
   if dst.exists() and any(dst.iterdir()):
     raise EvalError(f"{dst} exists and is not empty (slim writes a new run directory)")
-  env, agent, ts, epoch = load_run(src, "auto")
-  cfg = json.loads((src / "config.json").read_text())
-  # the smallest replay the settings allow: one cycle of episodes, and one batch
-  cfg["buffer_size"] = max(agent.cfg.num_envs * env.episode_length, agent.cfg.batch_size)
-  small = DDPGHER(env, AgentConfig.from_dict(cfg))
-  ts = ts.replace(replay=small.init(jax.random.PRNGKey(0)).replay)
-  dst.mkdir(parents=True, exist_ok=True)
-  (dst / "config.json").write_text(json.dumps(cfg, indent=1))
-  for name in ("metrics.csv", "compile_times.csv"):
-    if (src / name).exists():
-      shutil.copy(src / name, dst / name)
-  checkpoint.save(checkpoint.manager(dst), epoch, ts)
-  print(f"wrote {dst} (epoch {epoch}, replay of {cfg['buffer_size']:,} transitions, empty)",
+  try:
+    epoch, buffer_size = runs.slim_run(src, dst)
+  except runs.RunError as e:
+    raise EvalError(str(e)) from None
+  print(f"wrote {dst} (epoch {epoch}, replay of {buffer_size:,} transitions, empty)",
         file=sys.stderr)
   return 0
 

@@ -7,14 +7,12 @@ loops (compile, epochs, metrics, checkpoints, interruption). train.py is the CLI
 from __future__ import annotations
 
 import dataclasses
-import json
 import math
 import os
 import sys
 import time
 from pathlib import Path
 
-from agents.config import AgentConfig
 from agents.stop import Interrupted, StopRequest, in_worker, install_stop
 from agents.train_settings import (TrainArgs, UsageError, as_flags, check_counts,
                                    init_distributed, parse_args, run_dir_of, run_settings)
@@ -52,27 +50,21 @@ def load_init_source(src_dir: Path, agent, env, allow_unverified: bool = False):
   """The weights and normalizers of another run's latest good checkpoint, refused in one line
   if its networks do not fit this env."""
   import jax
-  import mjx_envs
-  from mjx_envs.config import parse_overrides
-  from agents import checkpoint
-  from agents.training import DDPGHER
-  cfg_path = src_dir / "config.json"
-  if not cfg_path.exists():
+  from agents import checkpoint, run_dir
+  from agents.run_config import ConfigError
+  if not (src_dir / "config.json").exists():
     raise UsageError(f"--init-from: {src_dir} is not a run directory (no config.json)")
-  from agents.run_config import ConfigError, read_config
   try:
-    src_cfg = read_config(cfg_path)
-  except ConfigError as e:
+    src_cfg = run_dir.read_config(src_dir)
+    # the source's own shapes (its replay may differ from ours); native: no device memory
+    src_env, src_agent = run_dir.make_env_and_agent(src_cfg, "native")
+  except (ConfigError, run_dir.SettingsError) as e:
     raise UsageError(f"--init-from: {e}") from None
-  # the source's own shapes (its replay may differ from ours); native: no device memory
-  src_env = mjx_envs.make(src_cfg["env"], backend="native",
-                          **parse_overrides(src_cfg.get("env_set", ())))
   if (src_env.observation_size, src_env.goal_size) != (env.observation_size, env.goal_size):
     raise UsageError(
         f"--init-from: {src_dir} is a {src_cfg['env']} run (observation {src_env.observation_size}"
         f", goal {src_env.goal_size}); {env.name} needs observation {env.observation_size}, goal "
         f"{env.goal_size}")
-  src_agent = DDPGHER(src_env, AgentConfig.from_dict(src_cfg))
   # compared by shape before anything is restored (nothing allocated for either)
   def net_shapes(a):
     ts = jax.eval_shape(a._init, jax.random.PRNGKey(0))
@@ -261,29 +253,22 @@ def run(args: TrainArgs, stop: StopRequest | None = None) -> int:
 
 
 def make_learner(cfg: dict, backend: str, devices: int | None):
-  """(env, agent, mesh) of a run's settings, each fault one line naming the flag."""
-  import mjx_envs
-  from mjx_envs.config import parse_overrides
-  from agents import sharding
-  from agents.training import DDPGHER
-  try:
-    agent_cfg = AgentConfig.from_dict(cfg)
-  except (ValueError, TypeError) as e:
-    raise UsageError(as_flags(str(e))) from None
+  """(env, agent, mesh) of a run's settings (agents/run_dir.py), each fault one line naming
+  the flag."""
+  from agents import run_dir, sharding
   if backend == "warp" and devices not in (None, 1):
     raise UsageError("the warp backend runs on one device (--devices 1)")
   try:
-    # warp sizes its contact pool for the most envs of one rollout: exploration plus test
-    env = mjx_envs.make(cfg["env"], backend=backend, native_threads=cfg["native_threads"],
-                        max_envs=cfg["num_envs"] + cfg["num_test_envs"],
-                        **parse_overrides(cfg.get("env_set", ())))
-  except (ValueError, TypeError) as e:
-    raise UsageError(f"--env-set: {e}") from None
-  try:
     mesh = sharding.make_mesh(devices)
-    return env, DDPGHER(env, agent_cfg, mesh), mesh
-  except ValueError as e:
+    # warp sizes its contact pool for the most envs of one rollout: exploration plus test
+    env, agent = run_dir.make_env_and_agent(
+        cfg, backend, max_envs=cfg["num_envs"] + cfg["num_test_envs"],
+        native_threads=cfg["native_threads"], mesh=mesh)
+  except run_dir.SettingsError as e:
+    raise UsageError(as_flags(str(e)) if e.part == "agent" else f"--env-set: {e}") from None
+  except ValueError as e:  # the mesh
     raise UsageError(as_flags(str(e))) from None
+  return env, agent, mesh
 
 
 @dataclasses.dataclass
@@ -352,6 +337,7 @@ def start_record(learning: Learning, log, compile_s: float) -> float:
   made to agree with the checkpoint, config.json (with a resume's changes), the compile time.
   Returns the wall time of the epochs already trained."""
   from agents import checkpoint
+  from agents.run_dir import write_config
   run_dir, start_epoch = learning.run_dir, learning.start_epoch
   run_dir.mkdir(parents=True, exist_ok=True)
   say = lambda msg: print(msg, file=sys.stderr)
@@ -361,7 +347,7 @@ def start_record(learning: Learning, log, compile_s: float) -> float:
   else:
     elapsed0 = log.resume(start_epoch, say)
   checkpoint.set_aside_after(run_dir, start_epoch, say)
-  (run_dir / "config.json").write_text(json.dumps(learning.cfg, indent=1))
+  write_config(run_dir, learning.cfg)
   with (run_dir / "compile_times.csv").open("a") as f:
     f.write(f"{start_epoch},{compile_s:.2f}\n")
   return elapsed0

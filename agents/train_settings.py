@@ -122,9 +122,9 @@ def cli_defaults(argv: list[str]) -> TrainArgs:
                    default=TrainArgs(agent=AgentConfig()))
   saved = run_dir_of(first) / "config.json"
   if first.resume and saved.exists():
-    from agents.run_config import read_config
+    from agents.run_dir import read_config
     try:
-      return TrainArgs(agent=AgentConfig.from_dict(read_config(saved)))
+      return TrainArgs(agent=AgentConfig.from_dict(read_config(saved.parent)))
     except (ValueError, TypeError):
       return TrainArgs(agent=AgentConfig())  # run() reports the unreadable config
   if first.distributed:  # before anything asks JAX for its devices
@@ -238,7 +238,8 @@ def run_settings(args: TrainArgs, run_dir: Path, backend: str) -> tuple[dict, bo
   in run_dir: a resume's saved ones with the changes it may make, or a new run's; refuses a
   resume of no run, a new run over one that checkpointed and bad counts, in one line."""
   from agents import checkpoint
-  from agents.run_config import ConfigError, read_config
+  from agents.run_config import ConfigError
+  from agents.run_dir import read_config
   start_fresh = not args.resume
   if args.resume:
     if not (run_dir / "config.json").exists():
@@ -246,7 +247,7 @@ def run_settings(args: TrainArgs, run_dir: Path, backend: str) -> tuple[dict, bo
     if args.init_from:
       raise UsageError("--resume continues the run's own weights; --init-from is for new runs")
     try:
-      saved = read_config(run_dir / "config.json")
+      saved = read_config(run_dir)
     except ConfigError as e:
       raise UsageError(f"--resume: {e}") from None
     cfg = resume_settings(args, saved, backend)

@@ -43,6 +43,7 @@ import tyro
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 import mjx_envs  # noqa: E402
 from agents.metrics import read_rows  # noqa: E402
+from agents.run_dir import read_config  # noqa: E402
 
 
 @dataclasses.dataclass
@@ -106,7 +107,7 @@ def run_ours(args: Args) -> dict:
       raise SystemExit(f"train.py exited with {rc}")
     rows = read_rows(run_dir / "metrics.csv")[0]
     compile_s = float((run_dir / "compile_times.csv").read_text().split(",")[1])
-    cfg = json.loads((run_dir / "config.json").read_text())
+    cfg = read_config(run_dir)
   env_steps = int(rows[-1]["env_steps"])
   return {
       "settings": {k: cfg[k] for k in ("num_envs", "n_cycles", "n_batches", "batch_size",

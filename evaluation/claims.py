@@ -44,10 +44,10 @@ class Claim:
 def load_runs(run_dirs, eval_dir: str = "eval") -> list[Run]:
   """The runs read back; an invalid config.json (agents.run_config.ConfigError) or metrics.csv
   (agents.metrics.MetricsError) raises its one-line error."""
-  from agents.run_config import read_config
+  from agents.run_dir import read_config
   runs = []
   for d in map(Path, run_dirs):
-    cfg = read_config(d / "config.json", required=("env",))  # its env is all it needs
+    cfg = read_config(d, required=("env",))  # its env is all it needs
     episodes = None
     path = d / eval_dir / "episodes.parquet"
     if path.exists():

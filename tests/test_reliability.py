@@ -270,7 +270,8 @@ def test_eval_slim_and_compare_refuse_bad_input_in_one_line(two_epoch_run, tmp_p
 def test_an_exported_policy_is_small_evaluates_as_its_run_and_is_verified(two_epoch_run,
                                                                           tmp_path, capsys):
   import eval as evaluate
-  from evaluation import runs, tables
+  from agents import run_dir as runs
+  from evaluation import tables
   small = tmp_path / "policy"
   assert evaluate.main(["export", str(two_epoch_run), "--out", str(small)]) == 0
   assert (small / runs.POLICY_FILE).stat().st_size < 1_000_000

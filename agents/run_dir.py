@@ -1,11 +1,13 @@
-"""A trained run read back: its env (with its own scene settings, and any asked for on top),
-its agent and its latest good checkpoint; or a policy exported from one (POLICY_FILE: the
-actor's weights and the normalizers alone, well under 1 MB, checked by its SHA-256). What
-eval.py and the benches evaluate."""
+"""A run directory, read and written in one place: its config.json (train.py writes it; every
+reader checks it), the env and agent it describes, its latest good checkpoint, and the policy
+alone exported from it (POLICY_FILE: the actor's weights and the normalizers, well under 1 MB,
+checked by its SHA-256) or a copy with its replay emptied. train.py and eval.py go through it.
+"""
 
 from __future__ import annotations
 
 import hashlib
+import json
 from pathlib import Path
 
 POLICY_FILE = "policy.msgpack"
@@ -15,41 +17,84 @@ class RunError(Exception):
   """A run directory that cannot be read; the message is one line."""
 
 
+class SettingsError(ValueError):
+  """Settings that make no env or agent; `part` says which: "agent" (the agent's settings),
+  "env_set" (the run's own scene settings), "env" (the scene of those and any given on top)."""
+
+  def __init__(self, part: str, message: str):
+    super().__init__(message)
+    self.part = part
+
+
+def read_config(run_dir: Path, required=None) -> dict:
+  """The settings of run_dir's config.json, checked (agents/run_config.py: ConfigError naming
+  every fault in one line); required: the keys it must hold (default: those of every run)."""
+  from agents import run_config
+  return run_config.read_config(Path(run_dir) / "config.json",
+                                run_config.REQUIRED if required is None else required)
+
+
+def write_config(run_dir: Path, cfg: dict) -> None:
+  (Path(run_dir) / "config.json").write_text(json.dumps(cfg, indent=1))
+
+
+def make_env_and_agent(cfg: dict, backend: str, max_envs: int = 0, env_set=(),
+                       native_threads: int = 0, mesh=None):
+  """(env, agent) of a run's settings: its env with its own scene settings and env_set's
+  (KEY=VALUE) on top, its agent's settings; max_envs: the largest vmapped batch the env will
+  see (the warp backend sizes its contact pool for it). A fault is a SettingsError."""
+  import mjx_envs
+  from mjx_envs.config import parse_overrides
+  from agents.config import AgentConfig
+  try:
+    agent_cfg = AgentConfig.from_dict(cfg)
+  except (ValueError, TypeError) as e:
+    raise SettingsError("agent", str(e)) from None
+  try:
+    own = parse_overrides(cfg.get("env_set", ()))
+  except (ValueError, TypeError) as e:
+    raise SettingsError("env_set", str(e)) from None
+  try:
+    env = mjx_envs.make(cfg["env"], backend=backend, native_threads=native_threads,
+                        max_envs=max_envs, **{**own, **parse_overrides(env_set)})
+  except (ValueError, TypeError) as e:
+    raise SettingsError("env", str(e)) from None
+  return env, make_agent(env, cfg, mesh, agent_cfg)
+
+
+def make_agent(env, cfg: dict, mesh=None, agent_cfg=None):
+  """The agent of a run's settings on env (agent_cfg: those settings, already parsed)."""
+  from agents.config import AgentConfig
+  from agents.training import DDPGHER
+  try:
+    return DDPGHER(env, agent_cfg or AgentConfig.from_dict(cfg), mesh)
+  except (ValueError, TypeError) as e:
+    raise SettingsError("agent", str(e)) from None
+
+
 def _config(run_dir: Path) -> dict:
   run_dir = Path(run_dir)
   if not run_dir.is_dir():
     raise RunError(f"{run_dir} is not a directory")
-  cfg_path = run_dir / "config.json"
-  if not cfg_path.exists():
+  if not (run_dir / "config.json").exists():
     raise RunError(f"{run_dir} is not a run directory (no config.json)")
-  from agents.run_config import ConfigError, read_config
+  from agents.run_config import ConfigError
   try:
-    return read_config(cfg_path)
+    return read_config(run_dir)
   except ConfigError as e:
     raise RunError(str(e)) from None
 
 
 def _env_and_agent(run_dir: Path, cfg: dict, backend: str, max_envs: int, env_set):
-  import mjx_envs
-  from mjx_envs.config import parse_overrides
-  from agents.config import AgentConfig
-  from agents.training import DDPGHER
   cfg_path = Path(run_dir) / "config.json"
   try:
-    agent_cfg = AgentConfig.from_dict(cfg)
-  except (ValueError, TypeError) as e:
-    raise RunError(f"{cfg_path}: bad agent settings ({e})") from None
-  try:
-    run_overrides = parse_overrides(cfg.get("env_set", ()))
-  except ValueError as e:
-    raise RunError(f"{cfg_path}: bad env_set ({e})") from None
-  try:
-    extra = parse_overrides(env_set)
-    env = mjx_envs.make(cfg["env"], backend=backend, max_envs=max_envs,
-                        **{**run_overrides, **extra})
-  except (ValueError, TypeError) as e:
+    return make_env_and_agent(cfg, backend, max_envs, env_set)
+  except SettingsError as e:
+    if e.part == "agent":
+      raise RunError(f"{cfg_path}: bad agent settings ({e})") from None
+    if e.part == "env_set":
+      raise RunError(f"{cfg_path}: bad env_set ({e})") from None
     raise RunError(f"--env-set: {e}") from None
-  return env, DDPGHER(env, agent_cfg)
 
 
 def export_policy(run_dir: Path, out: Path) -> int:
@@ -138,3 +183,24 @@ def load_run_checked(run_dir: Path, backend: str, mesh=None, max_envs: int = 0, 
   if not bool(agent.params_finite(ts)):
     raise RunError(f"the checkpoint of epoch {epoch} in {run_dir} holds non-finite weights")
   return env, agent, ts, epoch, verified
+
+
+def slim_run(src: Path, dst: Path) -> tuple[int, int]:
+  """Copy the run in src to dst with its latest good checkpoint's replay emptied and shrunk to
+  the smallest its settings allow (one cycle of episodes, and one batch): the sweep needs only
+  the weights and the normaliser. Returns (epoch, the copy's buffer size)."""
+  import shutil
+  import jax
+  from agents import checkpoint
+  env, agent, ts, epoch = load_run(src, "auto")
+  cfg = read_config(src)
+  cfg["buffer_size"] = max(agent.cfg.num_envs * env.episode_length, agent.cfg.batch_size)
+  small = make_agent(env, cfg)
+  ts = ts.replace(replay=small.init(jax.random.PRNGKey(0)).replay)
+  Path(dst).mkdir(parents=True, exist_ok=True)
+  write_config(dst, cfg)
+  for name in ("metrics.csv", "compile_times.csv"):
+    if (Path(src) / name).exists():
+      shutil.copy(Path(src) / name, Path(dst) / name)
+  checkpoint.save(checkpoint.manager(dst), epoch, ts)
+  return epoch, cfg["buffer_size"]
