@@ -1,5 +1,4 @@
-"""The per-episode table (Parquet), its summary by strategy (CSV), and a run's metrics.csv read
-back as columns."""
+"""The per-episode table (Parquet) and its summary by strategy (CSV)."""
 
 from __future__ import annotations
 
@@ -8,7 +7,7 @@ from pathlib import Path
 
 import numpy as np
 
-from evaluation.behaviour import STRATEGIES
+from mjx_envs.behaviour import BEHAVIOURS
 
 COLUMNS = ("episode", "target_x", "target_y", "target_distance", "box_x0", "box_y0", "return",
            "success", "first_success_step", "steps_left", "attempts", "strategy",
@@ -21,7 +20,7 @@ def to_table(columns: dict):
   for name in COLUMNS:
     v = np.asarray(columns[name])
     if name == "strategy":
-      data[name] = pa.array([STRATEGIES[int(c)] for c in v], pa.string())
+      data[name] = pa.array([BEHAVIOURS[int(c)] for c in v], pa.string())
     elif name in ("success", "crossed_barrier", "fell_in_ditch", "physics_fault"):
       data[name] = pa.array(v.astype(bool))
     elif name in ("episode", "first_success_step", "steps_left", "attempts"):
@@ -53,7 +52,7 @@ def summary_rows(table: dict) -> list[dict]:
   clean = ~fault
   n_clean = int(clean.sum())
   rows = []
-  for name in STRATEGIES + ("all",):
+  for name in BEHAVIOURS + ("all",):
     m = clean if name == "all" else clean & (strategy == name)
     n = int(m.sum())
     rows.append({"strategy": name, "episodes": n,
@@ -74,38 +73,3 @@ def write_summary(table: dict, path: Path) -> list[dict]:
     w.writeheader()
     w.writerows(rows)
   return rows
-
-
-class MetricsError(ValueError):
-  """A metrics.csv that cannot be read as a training curve; the message is one line."""
-
-
-def read_metrics(path: Path, warn=None) -> dict:
-  """A metrics.csv (train.py's per-epoch log) as {column: array}: numbers as floats (empty
-  cells NaN), other columns as strings. A last line cut short (a training writing it) is left
-  out with a note through `warn` (default: stderr); any other line that is not a whole row, an
-  empty or header-only file is a MetricsError."""
-  import sys
-  from agents.metrics_log import read_rows
-  path = Path(path)
-  warn = warn or (lambda msg: print(msg, file=sys.stderr))
-  try:
-    rows, faults, cut = read_rows(path)
-  except (OSError, UnicodeDecodeError) as e:
-    raise MetricsError(f"{path} cannot be read ({type(e).__name__}: {e})") from None
-  n_lines = len(path.read_text().splitlines())
-  if cut and faults and faults[-1].startswith(f"line {n_lines}:"):
-    warn(f"{path}: its last line is cut short (being written?): left out")
-    faults = faults[:-1]
-  if faults:
-    raise MetricsError(f"{path} is damaged: {'; '.join(faults)}")
-  if not rows:
-    raise MetricsError(f"{path} holds no epochs (a header alone)")
-  cols = {}
-  for k in rows[0]:
-    vals = [r[k] for r in rows]
-    try:
-      cols[k] = np.array([float(v) if v != "" else np.nan for v in vals])
-    except ValueError:
-      cols[k] = np.array(vals)
-  return cols
