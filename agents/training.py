@@ -145,16 +145,7 @@ class DDPGHER:
                                  cfg.action_l2, cfg.max_u)
       return ts.actor_params, ts.actor_opt, a_loss
 
-    if cfg.actor_update_every == 1:
-      actor_params, actor_opt, a_loss = actor_step(ts)
-    else:
-      actor_params, actor_opt, a_loss = jax.lax.cond(
-          ts.grad_steps % cfg.actor_update_every == 0, actor_step, actor_held, ts)
-    c_upd, critic_opt = self.critic_tx.update(c_grads, ts.critic_opt, ts.critic_params)
-    ts = ts.replace(critic_params=optax.apply_updates(ts.critic_params, c_upd),
-                    actor_params=actor_params, critic_opt=critic_opt, actor_opt=actor_opt,
-                    grad_steps=ts.grad_steps + 1)
-    return ts, {"critic_loss": c_loss, "actor_loss": a_loss, "q_mean": q.mean()}
+    return self._apply(ts, c_grads, actor_step, actor_held, c_loss, q)
 
   def _fused_update(self, ts: TrainingState, batch, policy, k_noise):
     """update() with the networks' passes batched (losses.fused_losses)."""
@@ -166,14 +157,20 @@ class DDPGHER:
 
     def actor_step(ts):
       a_upd, actor_opt = self.actor_tx.update(a_grads, ts.actor_opt, ts.actor_params)
-      return optax.apply_updates(ts.actor_params, a_upd), actor_opt
+      return optax.apply_updates(ts.actor_params, a_upd), actor_opt, a_loss
 
-    if cfg.actor_update_every == 1:
-      actor_params, actor_opt = actor_step(ts)
+    return self._apply(ts, c_grads, actor_step,
+                       lambda ts: (ts.actor_params, ts.actor_opt, a_loss), c_loss, q)
+
+  def _apply(self, ts: TrainingState, c_grads, actor_step, actor_held, c_loss, q):
+    """The critic's Adam step, and actor_step (every actor_update_every steps; actor_held
+    otherwise), each giving (actor weights, actor optimizer state, actor loss)."""
+    every = self.cfg.actor_update_every
+    if every == 1:
+      actor_params, actor_opt, a_loss = actor_step(ts)
     else:
-      actor_params, actor_opt = jax.lax.cond(
-          ts.grad_steps % cfg.actor_update_every == 0, actor_step,
-          lambda ts: (ts.actor_params, ts.actor_opt), ts)
+      actor_params, actor_opt, a_loss = jax.lax.cond(ts.grad_steps % every == 0, actor_step,
+                                                     actor_held, ts)
     c_upd, critic_opt = self.critic_tx.update(c_grads, ts.critic_opt, ts.critic_params)
     ts = ts.replace(critic_params=optax.apply_updates(ts.critic_params, c_upd),
                     actor_params=actor_params, critic_opt=critic_opt, actor_opt=actor_opt,
