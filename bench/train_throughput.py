@@ -30,7 +30,6 @@ from agents.config import AgentConfig  # noqa: E402
 from agents.rollout import rollout  # noqa: E402
 from agents.training import DDPGHER  # noqa: E402
 from env_throughput import rollout_fn  # noqa: E402
-from update_profile import matmul_macs_per_sample  # noqa: E402
 from mjx_envs.config import parse_overrides  # noqa: E402
 
 
@@ -55,6 +54,20 @@ class Args:
   peak_tflops: float | None = None
   """The device's dense float32 matrix rate in TFLOP/s that --update-only's share is of
   (default: PEAK_TFLOPS for a known GPU, e.g. an H100's TF32 rate; none on a CPU)."""
+
+
+def matmul_macs_per_sample(agent: DDPGHER) -> int:
+  """Multiply-adds of one gradient step's matrix products per sample (the yardstick)."""
+  env, hidden = agent.env, tuple(agent.cfg.hidden)
+  def mlp(n_in, n_out):
+    widths = (n_in,) + hidden + (n_out,)
+    return sum(a * b for a, b in zip(widths[:-1], widths[1:]))
+  og = env.observation_size + env.goal_size
+  actor, critic = mlp(og, env.action_size), mlp(og + env.action_size, 1)
+  critics = 2 if agent.cfg.twin_critics else 1
+  # target actor + target critics forward; critics forward and backward (3 passes); actor
+  # forward; critic forward and backward to the action (2); actor backward (2)
+  return actor + critics * critic + 3 * critics * critic + actor + 2 * critic + 2 * actor
 
 
 def timed(fn, *args, seconds: float):

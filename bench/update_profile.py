@@ -26,7 +26,6 @@ from __future__ import annotations
 import dataclasses
 import json
 import sys
-import time
 from pathlib import Path
 from typing import Annotated
 
@@ -35,11 +34,13 @@ import jax.numpy as jnp
 import tyro
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+sys.path.insert(0, str(Path(__file__).resolve().parent))
 import mjx_envs  # noqa: E402
 from agents import losses, replay  # noqa: E402
 from agents.config import AgentConfig  # noqa: E402
 from agents.training import DDPGHER  # noqa: E402
 from mjx_envs.config import parse_overrides  # noqa: E402
+from train_throughput import matmul_macs_per_sample, timed  # noqa: E402
 
 STAGES = ("sample", "target", "critic", "actor", "adam", "polyak")
 
@@ -61,20 +62,6 @@ class Args:
   stages: tuple[str, ...] = STAGES
   """The stages to time (adam among them: the whole gradient step; --stages adam times it
   alone). A phase is the difference to the stage timed before it."""
-
-
-def matmul_macs_per_sample(agent: DDPGHER) -> int:
-  """Multiply-adds of one gradient step's matrix products per sample (the yardstick)."""
-  env, hidden = agent.env, tuple(agent.cfg.hidden)
-  def mlp(n_in, n_out):
-    widths = (n_in,) + hidden + (n_out,)
-    return sum(a * b for a, b in zip(widths[:-1], widths[1:]))
-  og = env.observation_size + env.goal_size
-  actor, critic = mlp(og, env.action_size), mlp(og + env.action_size, 1)
-  critics = 2 if agent.cfg.twin_critics else 1
-  # target actor + target critics forward; critics forward and backward (3 passes); actor
-  # forward; critic forward and backward to the action (2); actor backward (2)
-  return actor + critics * critic + 3 * critics * critic + actor + 2 * critic + 2 * actor
 
 
 def stage_fn(agent: DDPGHER, stage: str):
@@ -128,25 +115,13 @@ def filled_state(agent: DDPGHER, ts):
                                               jnp.asarray(cap, jnp.int32)))
 
 
-def time_stage(fn, ts, seconds: float):
-  """(compile s, seconds per call) after one warm-up call."""
-  t0 = time.perf_counter()
-  compiled = jax.jit(fn).lower(ts).compile()
-  compile_s = time.perf_counter() - t0
-  jax.block_until_ready(compiled(ts))
-  n, t0 = 0, time.perf_counter()
-  while True:
-    jax.block_until_ready(compiled(ts))
-    n += 1
-    if time.perf_counter() - t0 >= seconds:
-      break
-  return compile_s, (time.perf_counter() - t0) / n
-
-
 def main(args: Args) -> dict:
   env = mjx_envs.make(args.env, backend=args.backend, max_envs=args.agent.num_envs + 1,
                       **parse_overrides(args.set))
-  agent = DDPGHER(env, args.agent)
+  try:
+    agent = DDPGHER(env, args.agent)
+  except ValueError as e:  # sizes that do not fit together: one line, as train.py
+    raise SystemExit(f"update_profile: {e}") from None
   ts = filled_state(agent, agent.init(jax.random.PRNGKey(0)))
   n, b = args.agent.n_batches, args.agent.batch_size
   macs = matmul_macs_per_sample(agent)
@@ -156,7 +131,7 @@ def main(args: Args) -> dict:
                      f"{args.stages}")
   rows, before = [], 0.0
   for stage in (s for s in STAGES if s in args.stages):
-    compile_s, t = time_stage(stage_fn(agent, stage), ts, args.seconds)
+    compile_s, t = timed(stage_fn(agent, stage), ts, seconds=args.seconds)
     per_step = t / n
     rows.append({"stage": stage, "ms_per_step": round(per_step * 1e3, 4),
                  "phase_ms": round((per_step - before) * 1e3, 4), "compile_s": round(compile_s, 1)})
