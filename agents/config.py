@@ -7,6 +7,7 @@ import dataclasses
 import math
 
 from agents.her import relabel_probability
+from agents.networks import MATMUL_DTYPES
 from agents.replay import RETENTIONS
 
 
@@ -72,6 +73,9 @@ class AgentConfig:
   update_unroll: int = 1
   """Gradient steps per iteration of the cycle's update loop (XLA unrolls them: fewer loop
   iterations, the same arithmetic)."""
+  matmul_dtype: str = "float32"
+  """The networks' matrix products: float32, or bfloat16 (their inputs rounded to bfloat16;
+  weights, sums, losses and Adam stay float32): faster on GPUs, a change to what is learned."""
   max_u: float = 1.0
   """Largest action component."""
   random_eps: float = 0.3
@@ -118,6 +122,9 @@ class AgentConfig:
     relabel_probability(self.replay_strategy, self.replay_k)  # an unknown strategy is refused
     if self.fused_update and self.twin_critics:
       raise ValueError("fused_update does not batch twin critics; use one of the two")
+    if self.matmul_dtype not in MATMUL_DTYPES:
+      raise ValueError(f"unknown matmul_dtype {self.matmul_dtype!r}; valid: "
+                       f"{', '.join(MATMUL_DTYPES)}")
     if self.replay_retention not in RETENTIONS:
       raise ValueError(f"unknown replay_retention {self.replay_retention!r}; valid: "
                        f"{', '.join(RETENTIONS)}")

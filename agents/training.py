@@ -65,8 +65,8 @@ class DDPGHER:
     if cfg.num_envs > self.capacity:
       raise ValueError(f"num_envs={cfg.num_envs} episodes per cycle exceed the replay "
                        f"({cfg.buffer_size} transitions = {self.capacity} episodes)")
-    self.actor = Actor(env.action_size, tuple(cfg.hidden), cfg.max_u)
-    self.critic = Critic(tuple(cfg.hidden), cfg.max_u, cfg.critic_layer_norm)
+    self.actor = Actor(env.action_size, tuple(cfg.hidden), cfg.max_u, cfg.matmul_dtype)
+    self.critic = Critic(tuple(cfg.hidden), cfg.max_u, cfg.critic_layer_norm, cfg.matmul_dtype)
     self.actor_tx = optimizer(cfg.actor_lr, cfg.max_grad_norm)
     self.critic_tx = optimizer(cfg.critic_lr, cfg.max_grad_norm)
     self.target_rule = losses.TargetRule(self.gamma, cfg.twin_critics, cfg.target_noise,

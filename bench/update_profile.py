@@ -141,7 +141,8 @@ def main(args: Args) -> dict:
       "env": args.env, "device": jax.devices()[0].device_kind, "batch_size": b, "n_batches": n,
       "replay_episodes": agent.capacity, "critic_layer_norm": args.agent.critic_layer_norm,
       "fused_update": args.agent.fused_update, "update_unroll": args.agent.update_unroll,
-      "macs_per_sample": macs, "grad_steps_per_s": round(1 / full, 1),
+      "matmul_dtype": args.agent.matmul_dtype, "macs_per_sample": macs,
+      "grad_steps_per_s": round(1 / full, 1),
       "samples_per_s": round(b / full, 1),
       "matmul_tflops": round(2 * macs * b / full / 1e12, 3), "stages": rows}
   if args.json:

@@ -289,7 +289,7 @@ def test_train_with_every_recipe_option_runs_and_resumes(tmp_path):
   from tiny_runs import metric_rows, tiny_args
   options = dict(twin_critics=True, target_noise=0.2, actor_update_every=2, n_step=3,
                  max_grad_norm=1.0, replay_retention="random", critic_layer_norm=True,
-                 buffer_size=300)  # 3 x 50-step episodes: full after two cycles
+                 matmul_dtype="bfloat16", buffer_size=300)  # 3 x 50-step episodes: full after two cycles
   run, cut = tmp_path / "all", tmp_path / "cut"
   assert train.main(tiny_args(run, total_steps=400, **options)) == 0
   saved = json.loads((run / "config.json").read_text())
@@ -319,6 +319,24 @@ def test_fused_update_takes_the_same_gradient_step():
   moved = [float(jnp.abs(x - y).sum()) for x, y in
            zip(jax.tree.leaves(b.actor_params), jax.tree.leaves(ts.actor_params))]
   assert sum(moved) > 0  # the fused step does move the actor
+
+
+def test_bfloat16_products_keep_float32_weights_and_outputs_near_float32():
+  from agents.networks import Actor, Critic
+  o, g, u = (jax.random.normal(jax.random.PRNGKey(i), (64, n)) for i, n in enumerate((10, 3, 4)))
+  for make, args in ((lambda dt: Critic((32, 32), 1.0, True, dt), (o, g, u)),
+                     (lambda dt: Actor(4, (32, 32), 1.0, dt), (o, g))):
+    params = make("float32").init(jax.random.PRNGKey(5), *args)
+    assert jax.tree.structure(make("bfloat16").init(jax.random.PRNGKey(5), *args)) == \
+        jax.tree.structure(params)
+    assert {x.dtype for x in jax.tree.leaves(params)} == {jnp.dtype(jnp.float32)}
+    full = make("float32").apply(params, *args)
+    half = make("bfloat16").apply(params, *args)
+    assert half.dtype == jnp.float32 and half.shape == full.shape
+    err = float(jnp.abs(half - full).max())
+    assert 0 < err < 0.05 * float(jnp.abs(full).max()) + 0.02  # rounded, not another function
+  with pytest.raises(ValueError, match="unknown matmul_dtype 'float16'"):
+    AgentConfig(matmul_dtype="float16")
 
 
 def test_fused_update_refuses_twin_critics():
