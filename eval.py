@@ -184,15 +184,15 @@ def evaluate(args: EvalArgs) -> int:
         f"chunks of {min(chunk, args.episodes)} -> {out}", file=sys.stderr)
   timing = {}
 
-  def progress(done, total):
+  def report_rate(done, total):
     rate = done / max(time.perf_counter() - timing["start"], 1e-9)
     print(f"\r  {done:,}/{total:,} episodes  {rate:,.0f} episodes/s  "
           f"ETA {(total - done) / max(rate, 1e-9):.0f} s", end="", file=sys.stderr)
 
   # targets from the region the run ended with (it moves or grows in the ancillary runs)
   cols, records = sweep.sweep(env, policy, args.episodes, chunk,
-                              jax.random.PRNGKey(args.seed), record, progress, mesh, timing,
-                              env_progress=float(env_steps))
+                              jax.random.PRNGKey(args.seed), record, report_rate, mesh,
+                              timing, progress=float(env_steps))
   print(f"\ncompiled in {timing['compile_s']:.1f} s; {args.episodes:,} episodes in "
         f"{timing['sweep_s']:.1f} s after compile "
         f"({args.episodes / timing['sweep_s']:,.0f} episodes/s)", file=sys.stderr)
@@ -307,11 +307,13 @@ def claims(args: ClaimsArgs) -> int:
   from agents.run_config import ConfigError
   from evaluation import claims as paper_claims
   from agents.metrics import MetricsError
+  from agents.run_dir import CONFIG_FILE, has_config
   runs = distinct_runs(args.run_dirs)
   for r in runs:
-    for name in ("config.json", "metrics.csv"):
-      if not (r / name).exists():
-        raise EvalError(f"{r} has no {name}")
+    if not has_config(r):
+      raise EvalError(f"{r} has no {CONFIG_FILE}")
+    if not (r / "metrics.csv").exists():
+      raise EvalError(f"{r} has no metrics.csv")
   try:
     found = paper_claims.check(paper_claims.load_runs(runs, args.eval_dir))
   except (ConfigError, MetricsError) as e:

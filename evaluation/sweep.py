@@ -52,13 +52,14 @@ def make_chunk_fn(env, chunk: int, record: bool = False, constrain=lambda x: x,
   return run
 
 
-def sweep(env, policy, episodes: int, chunk: int, key, record_steps: int, progress=None,
-          mesh=None, timing: dict | None = None, env_progress: float = 0.0):
+def sweep(env, policy, episodes: int, chunk: int, key, record_steps: int, on_chunk=None,
+          mesh=None, timing: dict | None = None, progress: float = 0.0):
   """Columns of `episodes` episodes (numpy), and per-step records of the first record_steps.
   With a mesh, each chunk's episodes are sharded over its devices. `timing`, if given, gets
   compile_s, start (perf_counter when the sweep begins, after compile) and sweep_s (the
-  episodes after compile, host transfers included). env_progress: the global env step whose
-  target region the episodes sample (the moving and expanding target experiments)."""
+  episodes after compile, host transfers included). on_chunk(done, total), if given, is
+  called after each chunk is fetched. progress: the global env step whose target region the
+  episodes sample (the moving and expanding target experiments)."""
   timing = {} if timing is None else timing
   from agents import sharding
   shards = sharding.n_shards(mesh)
@@ -69,7 +70,7 @@ def sweep(env, policy, episodes: int, chunk: int, key, record_steps: int, progre
     replicated = jax.sharding.NamedSharding(mesh, jax.sharding.PartitionSpec())
     policy = jax.device_put(policy, replicated)
   fns = [jax.jit(make_chunk_fn(env, chunk, record=rec, constrain=constrain,
-                               progress=env_progress))
+                               progress=progress))
          for rec in ([False, True] if record_steps > 0 else [False])]
   # compiled ahead, side by side (XLA compiles release the GIL), so the sweep is timed alone
   t0 = time.perf_counter()
@@ -97,8 +98,8 @@ def sweep(env, policy, episodes: int, chunk: int, key, record_steps: int, progre
     if r is not None:
       keep = min(take, record_steps - start)
       recs.append({k: np.asarray(v)[:keep] for k, v in r.items()})
-    if progress is not None:
-      progress(start + take, episodes)
+    if on_chunk is not None:
+      on_chunk(start + take, episodes)
   timing["sweep_s"] = time.perf_counter() - t0
   columns = {k: np.concatenate([c[k] for c in cols]) for k in cols[0]}
   columns["episode"] = np.arange(episodes)
