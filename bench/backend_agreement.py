@@ -44,8 +44,8 @@ class Args:
   """Backends to compare (native is the reference; mjx compiles for minutes on a CPU)."""
   env: tuple[str, ...] = ("wall", "ditch")
   """Scenes."""
-  set: tuple[str, ...] = ()
-  """Config overrides KEY=VALUE for every backend, e.g. --set solver_iterations=5."""
+  env_set: tuple[str, ...] = ()
+  """Config overrides KEY=VALUE for every backend, e.g. --env-set solver_iterations=5."""
   json: bool = False
   """Print the rows as JSON instead of a table."""
 
@@ -118,7 +118,7 @@ def cell(r: dict) -> str:
 
 
 def main(args: Args) -> None:
-  overrides = parse_overrides(list(args.set))
+  overrides = parse_overrides(list(args.env_set))
   rows = judged([r for scene in args.env for b in args.backends
                  for r in run(scene, b, overrides)])
   if args.json:

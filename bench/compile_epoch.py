@@ -43,7 +43,7 @@ class Args:
   """The learner's settings (train.py's flags: --num-envs, --batch-size, --n-batches, ...)."""
   forms: tuple[str, ...] = FORMS
   """Which forms to compile, in this order."""
-  set: tuple[str, ...] = ()
+  env_set: tuple[str, ...] = ()
   """Env config overrides KEY=VALUE, as train.py's --env-set."""
   json: bool = False
   """Print one JSON object instead of a table."""
@@ -84,7 +84,7 @@ def main(args: Args) -> dict:
     raise SystemExit(f"compile_epoch.py: unknown form(s) {sorted(unknown)}; valid: {FORMS}")
   env = mjx_envs.make(args.env, backend=args.backend,
                       max_envs=args.agent.num_envs + args.agent.test_envs,
-                      **parse_overrides(args.set))
+                      **parse_overrides(args.env_set))
   cfg = args.agent
   result = {"env": args.env, "backend": env.backend, "device": jax.devices()[0].device_kind,
             "num_envs": args.agent.num_envs}

@@ -43,8 +43,9 @@ class Args:
   """Threads of the native backend (0: all CPUs)."""
   json: bool = False
   """Print the rows as JSON instead of a table."""
-  set: tuple[str, ...] = ()
-  """Config overrides KEY=VALUE (Python literals), e.g. --set n_substeps=5 physics_timestep=0.0092."""
+  env_set: tuple[str, ...] = ()
+  """Config overrides KEY=VALUE (Python literals), e.g. --env-set n_substeps=5
+  physics_timestep=0.0092."""
   measure_lock: str | None = None
   """A file that serialises the timed part across processes sharing it, so that several
   variants compile in parallel but are timed one at a time on the same device."""
@@ -122,7 +123,7 @@ def measure(env, batch: int, seconds: float, steps: int | None = None,
 
 
 def main(args: Args) -> None:
-  overrides = parse_overrides(args.set)
+  overrides = parse_overrides(args.env_set)
   env = mjx_envs.make(args.env, backend=args.backend, native_threads=args.native_threads,
                       max_envs=max(args.batch), **overrides)
   rows = []

@@ -62,13 +62,13 @@ for part in "$@"; do
     pids=()
     i=0
     for cmd in \
-        "$E --batch 8192 16384 --set $old" \
+        "$E --batch 8192 16384 --env-set $old" \
         "$E --batch 8192 16384 32768" \
-        "$E --batch 16384 --set max_contact_points=12" \
-        "$E --batch 16384 --set n_substeps=10 physics_timestep=0.0046" \
-        "$E --batch 16384 --set solver_iterations=6 ls_iterations=8" \
-        "$E --batch 16384 --set sensors_last_substep_only=True" \
-        "$P --set $old" \
+        "$E --batch 16384 --env-set max_contact_points=12" \
+        "$E --batch 16384 --env-set n_substeps=10 physics_timestep=0.0046" \
+        "$E --batch 16384 --env-set solver_iterations=6 ls_iterations=8" \
+        "$E --batch 16384 --env-set sensors_last_substep_only=True" \
+        "$P --env-set $old" \
         "$P"; do
       ( $cmd 2>&1 | quiet > "$runs/variant_$i.log" ) &
       pids+=($!); i=$((i + 1))
@@ -85,7 +85,7 @@ for part in "$@"; do
       ( XLA_FLAGS="${spec#*=}" $E --batch 8192 25000 2>&1 | quiet > "$runs/flags_$name.log" ) &
       pids+=($!)
     done
-    ( XLA_FLAGS=--xla_gpu_triton_gemm_any=True $E --batch 25000 --set max_contact_points=12 \
+    ( XLA_FLAGS=--xla_gpu_triton_gemm_any=True $E --batch 25000 --env-set max_contact_points=12 \
       2>&1 | quiet > "$runs/flags_triton_gemm_any_contacts12.log" ) &
     wait "${pids[@]}" $!
     for f in "$runs"/flags_*.log; do echo "### $f"; cat "$f"; done > "$out/flags.log"
@@ -108,7 +108,7 @@ for part in "$@"; do
   compile)  # the epoch with the test in the cycles and after them; sensors skipped or not
     C="python3 bench/compile_epoch.py --env wall --backend mjx --num-envs 8192 --num-test-envs 1000
        --batch-size 8192 --n-batches 200 --n-cycles 10 --buffer-size 10000000 --json"
-    { $C 2>&1 | quiet; $C --set sensors_last_substep_only=True 2>&1 | quiet; } \
+    { $C 2>&1 | quiet; $C --env-set sensors_last_substep_only=True 2>&1 | quiet; } \
       | tee "$out/compile_epoch.json"
     ;;
   train_full)  # every phase of a cycle with the mjx training defaults

@@ -1,7 +1,7 @@
 """Where an MJX physics substep spends its time: each stage of mjx.step timed alone, vmapped.
 
   python bench/physics_phases.py --env wall --batch 8192
-  python bench/physics_phases.py --env wall --batch 8192 --set solver_iterations=3 --json
+  python bench/physics_phases.py --env wall --batch 8192 --env-set solver_iterations=3 --json
 
 The batch of states comes from resetting `batch` envs and stepping them with random actions for
 --warm-steps env steps (so that some boxes are in contact with the gripper). Each stage
@@ -40,8 +40,8 @@ class Args:
   """Timed calls per stage (after one warm-up call)."""
   json: bool = False
   """Print the rows as JSON instead of a table."""
-  set: tuple[str, ...] = ()
-  """Config overrides KEY=VALUE (Python literals), e.g. --set solver_iterations=3."""
+  env_set: tuple[str, ...] = ()
+  """Config overrides KEY=VALUE (Python literals), e.g. --env-set solver_iterations=3."""
   measure_lock: str | None = None
   """A file that serialises the timed part across processes sharing it (see env_throughput)."""
 
@@ -86,7 +86,7 @@ def warm_states(env, batch: int, steps: int):
 
 
 def main(args: Args) -> None:
-  overrides = parse_overrides(args.set)
+  overrides = parse_overrides(args.env_set)
   env = mjx_envs.make(args.env, backend="mjx", **overrides)
   m = env.physics.model
   d = warm_states(env, args.batch, args.warm_steps)

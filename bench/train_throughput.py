@@ -45,7 +45,7 @@ class Args:
   """Approximate measuring time per phase."""
   json: bool = False
   """Print one JSON object instead of a table."""
-  set: tuple[str, ...] = ()
+  env_set: tuple[str, ...] = ()
   """Env config overrides KEY=VALUE, as train.py's --env-set."""
   update_only: bool = False
   """Time only the gradient steps, on a replay of random episodes (no env program to compile):
@@ -139,7 +139,7 @@ def report(args: Args, result: dict) -> dict:
 
 def main(args: Args) -> dict:
   env = mjx_envs.make(args.env, backend=args.backend, max_envs=args.agent.num_envs + 1,
-                      **parse_overrides(args.set))
+                      **parse_overrides(args.env_set))
   cfg = args.agent
   agent = DDPGHER(env, cfg)
   ts = agent.init(jax.random.PRNGKey(0))
@@ -157,7 +157,8 @@ def main(args: Args) -> dict:
   episodes = jax.jit(collect)(ts)
 
   def store_and_sample(ts, episodes):  # what a cycle does between rollout and updates
-    ts = agent.store(ts, episodes, jnp.ones(args.agent.num_envs, bool), ts.key)
+    keep = jnp.ones(args.agent.num_envs, bool)
+    ts = agent.store_and_update_normalizers(ts, episodes, keep, ts.key)
     keys = jax.random.split(ts.key, args.agent.n_batches)
     batches = jax.vmap(lambda k: agent.sample(k, ts))(keys)
     return ts.replay.size, ts.norm_o.mean.sum(), ts.norm_g.mean.sum(), batches.r.sum()

@@ -57,7 +57,7 @@ class Args:
   """Approximate measuring time per stage."""
   json: bool = False
   """Print one JSON object instead of a table."""
-  set: tuple[str, ...] = ()
+  env_set: tuple[str, ...] = ()
   """Env config overrides KEY=VALUE, as train.py's --env-set."""
   stages: tuple[str, ...] = STAGES
   """The stages to time (adam among them: the whole gradient step; --stages adam times it
@@ -117,7 +117,7 @@ def filled_state(agent: DDPGHER, ts):
 
 def main(args: Args) -> dict:
   env = mjx_envs.make(args.env, backend=args.backend, max_envs=args.agent.num_envs + 1,
-                      **parse_overrides(args.set))
+                      **parse_overrides(args.env_set))
   try:
     agent = DDPGHER(env, args.agent)
   except ValueError as e:  # sizes that do not fit together: one line, as train.py

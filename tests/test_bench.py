@@ -19,7 +19,7 @@ TINY_AGENT = AgentConfig(num_envs=2, num_test_envs=1, batch_size=16, n_batches=2
 
 def test_env_throughput_json_rows(capsys):
   env_throughput.main(env_throughput.Args(env="push", backend="native", batch=(2, 4), steps=3,
-                                          seconds=0.05, json=True, set=("n_substeps=5",)))
+                                          seconds=0.05, json=True, env_set=("n_substeps=5",)))
   rows = json.loads(capsys.readouterr().out)
   assert [r["batch"] for r in rows] == [2, 4]
   for r in rows:
@@ -41,7 +41,7 @@ def test_train_throughput_json_object(capsys):
 def test_train_throughput_update_only_times_the_gradient_steps(capsys):
   train_throughput.main(train_throughput.Args(
       env="reach", backend="native", seconds=0.05, json=True, update_only=True, agent=TINY_AGENT,
-      set=("n_substeps=5",)))
+      env_set=("n_substeps=5",)))
   out = json.loads(capsys.readouterr().out)
   assert out["grad_steps_per_s"] > 0
   assert out["samples_per_s"] == pytest.approx(out["grad_steps_per_s"] * 16, rel=0.01)
@@ -49,7 +49,7 @@ def test_train_throughput_update_only_times_the_gradient_steps(capsys):
   assert out["flop_share"] is None  # no known peak for a CPU
   train_throughput.main(train_throughput.Args(
       env="reach", backend="native", seconds=0.05, json=True, update_only=True, agent=TINY_AGENT,
-      set=("n_substeps=5",), peak_tflops=0.5))
+      env_set=("n_substeps=5",), peak_tflops=0.5))
   out = json.loads(capsys.readouterr().out)
   assert out["flop_share"] == pytest.approx(out["matmul_tflops"] / 0.5, rel=0.01, abs=1e-4)
 
