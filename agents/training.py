@@ -80,6 +80,10 @@ class DDPGHER:
     """A fresh state, placed on the mesh (replay sharded, the rest replicated)."""
     return sharding.place_training_state(self._init(key), self.mesh)
 
+  def state_shapes(self) -> TrainingState:
+    """The shapes and dtypes of a state (jax.ShapeDtypeStruct leaves), nothing allocated."""
+    return jax.eval_shape(self._init, jax.random.PRNGKey(0))
+
   def _init(self, key) -> TrainingState:
     k_a, k_c, key = jax.random.split(key, 3)
     o = jnp.zeros((1, self.env.observation_size))
@@ -185,7 +189,8 @@ class DDPGHER:
 
   # Cycle and epoch -------------------------------------------------------------------------
 
-  def store(self, ts: TrainingState, episodes, keep, key) -> TrainingState:
+  def store_and_update_normalizers(self, ts: TrainingState, episodes, keep,
+                                   key) -> TrainingState:
     """Insert the episodes with `keep` (those without a physics fault) into the replay and
     update the normalizer from them alone; the others leave no trace."""
     cfg = self.cfg
@@ -213,7 +218,7 @@ class DDPGHER:
     episodes, stats, test_stats = rollout(
         self.env, self.policy(ts), k_roll, cfg.num_envs, self.test_envs_per_cycle,
         ts.env_steps.astype(jnp.float32), cfg, self.constrain)
-    ts = self.store(ts, episodes, ~stats.fault, k_norm)
+    ts = self.store_and_update_normalizers(ts, episodes, ~stats.fault, k_norm)
     ts = ts.replace(key=key, env_steps=ts.env_steps + cfg.num_envs * self.T)
     # 0 means once per cycle: grad_steps advances n_batches a cycle, so the last step of
     # each cycle is the one where grad_steps % n_batches == 0

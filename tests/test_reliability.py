@@ -79,9 +79,9 @@ def test_faulty_episodes_never_reach_the_replay_or_the_normalizer(injected_rollo
   _, _, (eps, stats, _) = injected_rollouts[0.5]
   keep = ~stats.fault
   key = jax.random.PRNGKey(3)
-  with_faults = jax.jit(agent.store)(ts, eps, keep, key)
+  with_faults = jax.jit(agent.store_and_update_normalizers)(ts, eps, keep, key)
   # the same store of the clean run's episodes, masked alike: what a run without them holds
-  without = jax.jit(agent.store)(ts, clean_eps, keep, key)
+  without = jax.jit(agent.store_and_update_normalizers)(ts, clean_eps, keep, key)
   n_kept = int(keep.sum())
   assert int(with_faults.replay.size) == n_kept == int(with_faults.replay.insert_at)
   for a, b in zip(jax.tree.leaves((with_faults.replay, with_faults.norm_o, with_faults.norm_g)),
