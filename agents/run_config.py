@@ -53,14 +53,14 @@ def type_name(hint) -> str:
   return getattr(hint, "__name__", None) or str(hint).replace("typing.", "")
 
 
-def problems(cfg, required=REQUIRED) -> list[str]:
+def problems(settings, required=REQUIRED) -> list[str]:
   """What is wrong with a parsed config.json, one entry per fault."""
-  if not isinstance(cfg, dict):
-    return [f"it holds a {type(cfg).__name__}, not the object of a run's settings"]
-  found = [f"{k} is missing" for k in required if k not in cfg]
+  if not isinstance(settings, dict):
+    return [f"it holds a {type(settings).__name__}, not the object of a run's settings"]
+  found = [f"{k} is missing" for k in required if k not in settings]
   for k, hint in setting_types().items():
-    if k in cfg and not fits(cfg[k], hint):
-      found.append(f"{k} must be {type_name(hint)}, got {cfg[k]!r}")
+    if k in settings and not fits(settings[k], hint):
+      found.append(f"{k} must be {type_name(hint)}, got {settings[k]!r}")
   return found
 
 
@@ -69,14 +69,14 @@ def read_config(path: Path, required=REQUIRED) -> dict:
   the keys it must hold; those present are checked by type either way)."""
   path = Path(path)
   try:
-    cfg = json.loads(path.read_text())
+    settings = json.loads(path.read_text())
   except FileNotFoundError:
     raise ConfigError(f"{path} does not exist") from None
   except (OSError, UnicodeDecodeError) as e:
     raise ConfigError(f"{path} cannot be read ({type(e).__name__}: {e})") from None
   except json.JSONDecodeError as e:
     raise ConfigError(f"{path} is not valid JSON ({e})") from None
-  found = problems(cfg, required)
+  found = problems(settings, required)
   if found:
     raise ConfigError(f"{path} is not a valid run config: {'; '.join(found)}")
-  return cfg
+  return settings

@@ -11,6 +11,7 @@ import json
 from pathlib import Path
 
 POLICY_FILE = "policy.msgpack"
+CONFIG_FILE = "config.json"
 
 
 class RunError(Exception):
@@ -26,19 +27,28 @@ class SettingsError(ValueError):
     self.part = part
 
 
+def config_path(run_dir: Path) -> Path:
+  return Path(run_dir) / CONFIG_FILE
+
+
+def has_config(run_dir: Path) -> bool:
+  """Whether run_dir holds a run's settings: what makes it a run directory."""
+  return config_path(run_dir).exists()
+
+
 def read_config(run_dir: Path, required=None) -> dict:
   """The settings of run_dir's config.json, checked (agents/run_config.py: ConfigError naming
   every fault in one line); required: the keys it must hold (default: those of every run)."""
   from agents import run_config
-  return run_config.read_config(Path(run_dir) / "config.json",
+  return run_config.read_config(config_path(run_dir),
                                 run_config.REQUIRED if required is None else required)
 
 
-def write_config(run_dir: Path, cfg: dict) -> None:
-  (Path(run_dir) / "config.json").write_text(json.dumps(cfg, indent=1))
+def write_config(run_dir: Path, settings: dict) -> None:
+  config_path(run_dir).write_text(json.dumps(settings, indent=1))
 
 
-def make_env_and_agent(cfg: dict, backend: str, max_envs: int = 0, env_set=(),
+def make_env_and_agent(settings: dict, backend: str, max_envs: int = 0, env_set=(),
                        native_threads: int = 0, mesh=None):
   """(env, agent) of a run's settings: its env with its own scene settings and env_set's
   (KEY=VALUE) on top, its agent's settings; max_envs: the largest vmapped batch the env will
@@ -47,27 +57,27 @@ def make_env_and_agent(cfg: dict, backend: str, max_envs: int = 0, env_set=(),
   from mjx_envs.config import parse_overrides
   from agents.config import AgentConfig
   try:
-    agent_cfg = AgentConfig.from_dict(cfg)
+    agent_cfg = AgentConfig.from_dict(settings)
   except (ValueError, TypeError) as e:
     raise SettingsError("agent", str(e)) from None
   try:
-    own = parse_overrides(cfg.get("env_set", ()))
+    own = parse_overrides(settings.get("env_set", ()))
   except (ValueError, TypeError) as e:
     raise SettingsError("env_set", str(e)) from None
   try:
-    env = mjx_envs.make(cfg["env"], backend=backend, native_threads=native_threads,
+    env = mjx_envs.make(settings["env"], backend=backend, native_threads=native_threads,
                         max_envs=max_envs, **{**own, **parse_overrides(env_set)})
   except (ValueError, TypeError) as e:
     raise SettingsError("env", str(e)) from None
-  return env, make_agent(env, cfg, mesh, agent_cfg)
+  return env, make_agent(env, settings, mesh, agent_cfg)
 
 
-def make_agent(env, cfg: dict, mesh=None, agent_cfg=None):
+def make_agent(env, settings: dict, mesh=None, agent_cfg=None):
   """The agent of a run's settings on env (agent_cfg: those settings, already parsed)."""
   from agents.config import AgentConfig
   from agents.training import DDPGHER
   try:
-    return DDPGHER(env, agent_cfg or AgentConfig.from_dict(cfg), mesh)
+    return DDPGHER(env, agent_cfg or AgentConfig.from_dict(settings), mesh)
   except (ValueError, TypeError) as e:
     raise SettingsError("agent", str(e)) from None
 
@@ -76,8 +86,8 @@ def _config(run_dir: Path) -> dict:
   run_dir = Path(run_dir)
   if not run_dir.is_dir():
     raise RunError(f"{run_dir} is not a directory")
-  if not (run_dir / "config.json").exists():
-    raise RunError(f"{run_dir} is not a run directory (no config.json)")
+  if not has_config(run_dir):
+    raise RunError(f"{run_dir} is not a run directory (no {CONFIG_FILE})")
   from agents.run_config import ConfigError
   try:
     return read_config(run_dir)
@@ -85,10 +95,10 @@ def _config(run_dir: Path) -> dict:
     raise RunError(str(e)) from None
 
 
-def _env_and_agent(run_dir: Path, cfg: dict, backend: str, max_envs: int, env_set):
-  cfg_path = Path(run_dir) / "config.json"
+def _env_and_agent(run_dir: Path, settings: dict, backend: str, max_envs: int, env_set):
+  cfg_path = config_path(run_dir)
   try:
-    return make_env_and_agent(cfg, backend, max_envs, env_set)
+    return make_env_and_agent(settings, backend, max_envs, env_set)
   except SettingsError as e:
     if e.part == "agent":
       raise RunError(f"{cfg_path}: bad agent settings ({e})") from None
@@ -110,7 +120,7 @@ def export_policy(run_dir: Path, out: Path) -> int:
                                  "env_steps": int(ts.env_steps)})
   (out / POLICY_FILE).write_bytes(blob)
   (out / (POLICY_FILE + ".sha256")).write_text(hashlib.sha256(blob).hexdigest() + "\n")
-  shutil.copy(Path(run_dir) / "config.json", out / "config.json")
+  shutil.copy(config_path(run_dir), config_path(out))
   if (Path(run_dir) / "metrics.csv").exists():
     shutil.copy(Path(run_dir) / "metrics.csv", out / "metrics.csv")
   return epoch
@@ -129,23 +139,23 @@ def load_policy(run_dir: Path, backend: str, mesh=None, max_envs: int = 0, env_s
   import jax
   import numpy as np
   from flax import serialization
-  cfg = _config(run_dir)
-  env, agent = _env_and_agent(run_dir, cfg, backend, max_envs, env_set)
+  settings = _config(run_dir)
+  env, agent = _env_and_agent(run_dir, settings, backend, max_envs, env_set)
   blob = path.read_bytes()
   digest = run_dir / (POLICY_FILE + ".sha256")
   if not digest.exists() or digest.read_text().strip() != hashlib.sha256(blob).hexdigest():
     raise RunError(f"{path} is damaged or has no {digest.name} (its SHA-256 does not match)")
-  ts = jax.eval_shape(agent._init, jax.random.PRNGKey(0))
+  ts = agent.state_shapes()
   like = {"actor_params": ts.actor_params, "norm_o": ts.norm_o, "norm_g": ts.norm_g,
           "epoch": 0, "env_steps": 0}
   try:
     saved = serialization.from_bytes(like, blob)
   except Exception as e:  # msgpack reports a wrong shape or structure in many forms
-    raise RunError(f"{path} does not fit a {cfg['env']} policy ({type(e).__name__})") from None
+    raise RunError(f"{path} does not fit a {settings['env']} policy ({type(e).__name__})") from None
   shapes = lambda tree: [getattr(x, "shape", None) for x in jax.tree.leaves(tree)]
   if shapes(saved["actor_params"]) != shapes(like["actor_params"]) or \
       shapes(saved["norm_o"]) != shapes(like["norm_o"]):
-    raise RunError(f"{path} does not fit a {cfg['env']} policy (other network shapes)")
+    raise RunError(f"{path} does not fit a {settings['env']} policy (other network shapes)")
   leaves = jax.tree.leaves((saved["actor_params"], saved["norm_o"], saved["norm_g"]))
   if not all(np.isfinite(np.asarray(x)).all() for x in leaves):
     raise RunError(f"{path} holds non-finite weights")
@@ -170,10 +180,10 @@ def load_run_checked(run_dir: Path, backend: str, mesh=None, max_envs: int = 0, 
   from agents import checkpoint
 
   run_dir = Path(run_dir)
-  cfg = _config(run_dir)
+  settings = _config(run_dir)
   if checkpoint.latest_epoch(run_dir) is None:
     raise RunError(f"{run_dir} has no checkpoint (train longer, or check --out)")
-  env, agent = _env_and_agent(run_dir, cfg, backend, max_envs, env_set)
+  env, agent = _env_and_agent(run_dir, settings, backend, max_envs, env_set)
   # restored on one device: the sweep needs only the weights and the normaliser
   try:
     epoch, ts, verified = checkpoint.restore_checked(run_dir, agent.init(jax.random.PRNGKey(0)),
@@ -193,14 +203,14 @@ def slim_run(src: Path, dst: Path) -> tuple[int, int]:
   import jax
   from agents import checkpoint
   env, agent, ts, epoch = load_run(src, "auto")
-  cfg = read_config(src)
-  cfg["buffer_size"] = max(agent.cfg.num_envs * env.episode_length, agent.cfg.batch_size)
-  small = make_agent(env, cfg)
+  settings = read_config(src)
+  settings["buffer_size"] = max(agent.cfg.num_envs * env.episode_length, agent.cfg.batch_size)
+  small = make_agent(env, settings)
   ts = ts.replace(replay=small.init(jax.random.PRNGKey(0)).replay)
   Path(dst).mkdir(parents=True, exist_ok=True)
-  write_config(dst, cfg)
+  write_config(dst, settings)
   for name in ("metrics.csv", "compile_times.csv"):
     if (Path(src) / name).exists():
       shutil.copy(Path(src) / name, Path(dst) / name)
   checkpoint.save(checkpoint.manager(dst), epoch, ts)
-  return epoch, cfg["buffer_size"]
+  return epoch, settings["buffer_size"]

@@ -52,22 +52,22 @@ def load_init_source(src_dir: Path, agent, env, allow_unverified: bool = False):
   import jax
   from agents import checkpoint, run_dir
   from agents.run_config import ConfigError
-  if not (src_dir / "config.json").exists():
-    raise UsageError(f"--init-from: {src_dir} is not a run directory (no config.json)")
+  if not run_dir.has_config(src_dir):
+    raise UsageError(f"--init-from: {src_dir} is not a run directory (no {run_dir.CONFIG_FILE})")
   try:
-    src_cfg = run_dir.read_config(src_dir)
+    src_settings = run_dir.read_config(src_dir)
     # the source's own shapes (its replay may differ from ours); native: no device memory
-    src_env, src_agent = run_dir.make_env_and_agent(src_cfg, "native")
+    src_env, src_agent = run_dir.make_env_and_agent(src_settings, "native")
   except (ConfigError, run_dir.SettingsError) as e:
     raise UsageError(f"--init-from: {e}") from None
   if (src_env.observation_size, src_env.goal_size) != (env.observation_size, env.goal_size):
     raise UsageError(
-        f"--init-from: {src_dir} is a {src_cfg['env']} run (observation {src_env.observation_size}"
-        f", goal {src_env.goal_size}); {env.name} needs observation {env.observation_size}, goal "
-        f"{env.goal_size}")
+        f"--init-from: {src_dir} is a {src_settings['env']} run (observation "
+        f"{src_env.observation_size}, goal {src_env.goal_size}); {env.name} needs observation "
+        f"{env.observation_size}, goal {env.goal_size}")
   # compared by shape before anything is restored (nothing allocated for either)
   def net_shapes(a):
-    ts = jax.eval_shape(a._init, jax.random.PRNGKey(0))
+    ts = a.state_shapes()
     return jax.tree.map(lambda x: x.shape, (ts.actor_params, ts.critic_params))
   theirs, ours = net_shapes(src_agent), net_shapes(agent)
   if jax.tree.structure(theirs) != jax.tree.structure(ours) or \
@@ -171,10 +171,11 @@ def check_faults(m: dict, epoch: int, max_share: float, last_saved) -> None:
 
 def check_writable(run_dir: Path) -> None:
   """Refuse, before the compile, a run directory whose files cannot be written."""
+  from agents.run_dir import config_path
   ck = run_dir / "checkpoints"
   if ck.exists() and not ck.is_dir():
     raise UsageError(f"{ck} is not a directory; move it away")
-  for p in (run_dir, ck, run_dir / "metrics.csv", run_dir / "config.json"):
+  for p in (run_dir, ck, run_dir / "metrics.csv", config_path(run_dir)):
     if p.exists() and not os.access(p, os.W_OK | (os.X_OK if p.is_dir() else 0)):
       raise UsageError(f"{p} is not writable")
 
@@ -182,8 +183,7 @@ def check_writable(run_dir: Path) -> None:
 def state_bytes(agent) -> int:
   """Bytes of the agent's training state (the replay, mostly), allocating nothing."""
   import jax
-  shapes = jax.eval_shape(agent._init, jax.random.PRNGKey(0))
-  return sum(x.size * x.dtype.itemsize for x in jax.tree.leaves(shapes))
+  return sum(x.size * x.dtype.itemsize for x in jax.tree.leaves(agent.state_shapes()))
 
 
 def check_memory(agent, n_shards: int) -> None:
@@ -252,7 +252,7 @@ def run(args: TrainArgs, stop: StopRequest | None = None) -> int:
       lock.release()
 
 
-def make_learner(cfg: dict, backend: str, devices: int | None):
+def make_learner(settings: dict, backend: str, devices: int | None):
   """(env, agent, mesh) of a run's settings (agents/run_dir.py), each fault one line naming
   the flag."""
   from agents import run_dir, sharding
@@ -262,8 +262,8 @@ def make_learner(cfg: dict, backend: str, devices: int | None):
     mesh = sharding.make_mesh(devices)
     # warp sizes its contact pool for the most envs of one rollout: exploration plus test
     env, agent = run_dir.make_env_and_agent(
-        cfg, backend, max_envs=cfg["num_envs"] + cfg["num_test_envs"],
-        native_threads=cfg["native_threads"], mesh=mesh)
+        settings, backend, max_envs=settings["num_envs"] + settings["num_test_envs"],
+        native_threads=settings["native_threads"], mesh=mesh)
   except run_dir.SettingsError as e:
     raise UsageError(as_flags(str(e)) if e.part == "agent" else f"--env-set: {e}") from None
   except ValueError as e:  # the mesh
@@ -275,7 +275,7 @@ def make_learner(cfg: dict, backend: str, devices: int | None):
 class Learning:
   """What learn() sets up and train() runs."""
   run_dir: Path
-  cfg: dict            # the settings config.json holds (with a resume's changes)
+  settings: dict       # the settings config.json holds (with a resume's changes)
   env: object
   agent: object        # agents.training.DDPGHER
   mesh: object
@@ -292,14 +292,14 @@ def learn(args: TrainArgs, run_dir: Path, backend: str, stop: StopRequest) -> in
   import jax
   from agents import checkpoint, sharding
   check_writable(run_dir)
-  cfg, start_fresh = run_settings(args, run_dir, backend)
-  env, agent, mesh = make_learner(cfg, cfg["backend"], args.devices)
+  settings, start_fresh = run_settings(args, run_dir, backend)
+  env, agent, mesh = make_learner(settings, settings["backend"], args.devices)
   check_memory(agent, sharding.n_shards(mesh))
   check_disk(run_dir, agent)
   stop.check()
   steps_per_epoch = agent.cfg.num_envs * env.episode_length * agent.cfg.n_cycles
-  n_epochs = max(1, math.ceil(cfg["total_steps"] / steps_per_epoch))
-  ts = in_worker(agent.init, jax.random.PRNGKey(cfg["seed"]), stop=stop)
+  n_epochs = max(1, math.ceil(settings["total_steps"] / steps_per_epoch))
+  ts = in_worker(agent.init, jax.random.PRNGKey(settings["seed"]), stop=stop)
   start_epoch = 0
   if not start_fresh:
     try:
@@ -308,8 +308,9 @@ def learn(args: TrainArgs, run_dir: Path, backend: str, stop: StopRequest) -> in
       raise UsageError(f"--resume: {e}") from None
     if start_epoch >= n_epochs:  # nothing to do: the run directory is left as it is
       print(f"{run_dir} has trained {start_epoch} epochs ({int(ts.env_steps):,} env steps), "
-            f"all of the {n_epochs} that --total-steps {cfg['total_steps']:,} asks for: nothing "
-            "to train, nothing changed (a larger --total-steps continues it)", file=sys.stderr)
+            f"all of the {n_epochs} that --total-steps {settings['total_steps']:,} asks for: "
+            "nothing to train, nothing changed (a larger --total-steps continues it)",
+            file=sys.stderr)
       return 0
   elif args.init_from:
     src = load_init_source(Path(args.init_from), agent, env, args.allow_unverified)
@@ -319,7 +320,7 @@ def learn(args: TrainArgs, run_dir: Path, backend: str, stop: StopRequest) -> in
                     norm_o=src.norm_o, norm_g=src.norm_g)
     ts = sharding.place_training_state(ts, mesh)
   stop.check()
-  return train(args, Learning(run_dir, cfg, env, agent, mesh, ts, start_epoch, start_fresh,
+  return train(args, Learning(run_dir, settings, env, agent, mesh, ts, start_epoch, start_fresh,
                               n_epochs, steps_per_epoch), stop)
 
 
@@ -347,7 +348,7 @@ def start_record(learning: Learning, log, compile_s: float) -> float:
   else:
     elapsed0 = log.resume(start_epoch, say)
   checkpoint.set_aside_after(run_dir, start_epoch, say)
-  write_config(run_dir, learning.cfg)
+  write_config(run_dir, learning.settings)
   with (run_dir / "compile_times.csv").open("a") as f:
     f.write(f"{start_epoch},{compile_s:.2f}\n")
   return elapsed0
@@ -359,10 +360,10 @@ def train(args: TrainArgs, learning: Learning, stop: StopRequest) -> int:
   import jax
   from agents import checkpoint, sharding
   from agents.metrics_log import MetricsLog, progress_line
-  cfg, ts, n_epochs = learning.cfg, learning.ts, learning.n_epochs
+  settings, ts, n_epochs = learning.settings, learning.ts, learning.n_epochs
   steps_per_epoch, run_dir = learning.steps_per_epoch, learning.run_dir
-  max_fault_share = cfg.get("max_fault_share", args.max_fault_share)
-  print(f"{cfg['env']} on {cfg['backend']} ({sharding.n_shards(learning.mesh)} x "
+  max_fault_share = settings.get("max_fault_share", args.max_fault_share)
+  print(f"{settings['env']} on {settings['backend']} ({sharding.n_shards(learning.mesh)} x "
         f"{jax.devices()[0].device_kind}): {n_epochs} epochs of "
         f"{steps_per_epoch:,} env steps -> {run_dir}", file=sys.stderr)
   log = MetricsLog(run_dir)
@@ -387,7 +388,7 @@ def train(args: TrainArgs, learning: Learning, stop: StopRequest) -> int:
                        steps_per_epoch / dt)
       print(progress_line(row, n_epochs, n_epochs * steps_per_epoch), file=sys.stderr)
       check_faults(m, epoch, max_fault_share, last_saved)
-      if epoch % cfg["checkpoint_every"] == 0 or epoch == n_epochs:
+      if epoch % settings["checkpoint_every"] == 0 or epoch == n_epochs:
         checkpoint.save(mgr, epoch, ts)
         last_saved = epoch
       if args.time_limit_s and time.perf_counter() - t_start >= args.time_limit_s:

@@ -103,9 +103,9 @@ def resolve(args: TrainArgs, backend: str) -> dict:
     agent = args.agent or preset_settings(args.preset, backend)
   except ValueError as e:
     raise UsageError(f"--preset: {e}") from None
-  cfg = {k: v for k, v in dataclasses.asdict(args).items()
+  settings = {k: v for k, v in dataclasses.asdict(args).items()
          if k not in ("agent", "given_flags", "allow_unverified")}
-  return {**cfg, **agent_settings(agent), "backend": backend}
+  return {**settings, **agent_settings(agent), "backend": backend}
 
 
 def run_dir_of(args: TrainArgs) -> Path:
@@ -120,11 +120,10 @@ def cli_defaults(argv: list[str]) -> TrainArgs:
   from mjx_envs.backends import resolve_backend
   first = tyro.cli(TrainArgs, args=[a for a in argv if a not in ("-h", "--help")],
                    default=TrainArgs(agent=AgentConfig()))
-  saved = run_dir_of(first) / "config.json"
-  if first.resume and saved.exists():
-    from agents.run_dir import read_config
+  from agents.run_dir import has_config, read_config
+  if first.resume and has_config(run_dir_of(first)):
     try:
-      return TrainArgs(agent=AgentConfig.from_dict(read_config(saved.parent)))
+      return TrainArgs(agent=AgentConfig.from_dict(read_config(run_dir_of(first))))
     except (ValueError, TypeError):
       return TrainArgs(agent=AgentConfig())  # run() reports the unreadable config
   if first.distributed:  # before anything asks JAX for its devices
@@ -239,33 +238,33 @@ def run_settings(args: TrainArgs, run_dir: Path, backend: str) -> tuple[dict, bo
   resume of no run, a new run over one that checkpointed and bad counts, in one line."""
   from agents import checkpoint
   from agents.run_config import ConfigError
-  from agents.run_dir import read_config
+  from agents.run_dir import CONFIG_FILE, has_config, read_config
   start_fresh = not args.resume
   if args.resume:
-    if not (run_dir / "config.json").exists():
-      raise UsageError(f"--resume: {run_dir} is not a run directory (no config.json)")
+    if not has_config(run_dir):
+      raise UsageError(f"--resume: {run_dir} is not a run directory (no {CONFIG_FILE})")
     if args.init_from:
       raise UsageError("--resume continues the run's own weights; --init-from is for new runs")
     try:
       saved = read_config(run_dir)
     except ConfigError as e:
       raise UsageError(f"--resume: {e}") from None
-    cfg = resume_settings(args, saved, backend)
+    settings = resume_settings(args, saved, backend)
     if checkpoint.latest_epoch(run_dir) is None:
       print(f"{run_dir} has no checkpoint yet (its start was cut off): starting it from "
             "epoch 0 with its saved settings", file=sys.stderr)
       start_fresh = True
   else:
-    if (run_dir / "config.json").exists():
+    if has_config(run_dir):
       if checkpoint.latest_epoch(run_dir) is not None:
         raise UsageError(f"{run_dir} already holds a run: continue it with --resume, or choose "
                          "another --out")
       print(f"{run_dir} holds a run that never checkpointed: starting it anew",
             file=sys.stderr)
-    cfg = resolve(args, backend)
-    if cfg["num_test_envs"] < 1:
-      raise UsageError(f"--num-test-envs must be at least 1, got {cfg['num_test_envs']}")
+    settings = resolve(args, backend)
+    if settings["num_test_envs"] < 1:
+      raise UsageError(f"--num-test-envs must be at least 1, got {settings['num_test_envs']}")
   if args.init_from and not (Path(args.init_from) / "checkpoints").exists():
     raise UsageError(f"--init-from: no checkpoints in {args.init_from}")
-  cfg["time_limit_s"] = args.time_limit_s  # this invocation's limit, recorded
-  return cfg, start_fresh
+  settings["time_limit_s"] = args.time_limit_s  # this invocation's limit, recorded
+  return settings, start_fresh
