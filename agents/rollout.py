@@ -1,5 +1,6 @@
-"""Vmapped episodes of the current policy, as one lax.scan: exploration episodes and, in the
-same batch, episodes of the deterministic policy (so that one copy of the env step serves both)."""
+"""Vmapped episodes of the current policy, as one unroll (agents/unroll.py): exploration
+episodes and, in the same batch, episodes of the deterministic policy (so that one copy of the
+env step serves both)."""
 
 from __future__ import annotations
 
@@ -10,7 +11,8 @@ from flax import struct
 from agents.config import AgentConfig
 from agents.policy import Policy
 from agents.replay import Episodes
-from mjx_envs.behaviour import BEHAVIOURS, episode_summary
+from agents.unroll import Steps, episode_summaries, reset, trajectory, unroll
+from mjx_envs.behaviour import BEHAVIOURS
 from mjx_envs.readout import INFO_KEYS
 
 
@@ -26,15 +28,12 @@ def strategy_sums(stats: RolloutStats) -> dict:
   return out
 
 
-def _labels(env, flags, ag, reward, n_test: int):
-  """Strategy codes of the test episodes: flags (T, n_test) each, ag (T + 1, n_test, 3),
-  reward (T, n_test)."""
+def _labels(env, steps: Steps, last_obs: dict, n_test: int):
+  """Strategy codes of the test episodes, from their steps and final observation."""
   config = getattr(env, "config", None)
-  if not (getattr(config, "has_object", False) and set(INFO_KEYS) <= set(flags)):
+  if not (getattr(config, "has_object", False) and set(INFO_KEYS) <= set(steps.flags)):
     return jnp.full((n_test,), -1, jnp.int32)
-  label = lambda f, b, r: episode_summary(f, b, r, float(env.scene.box_rest_z))["strategy"]
-  swap = lambda x: x.swapaxes(0, 1)
-  return jax.vmap(label)(jax.tree.map(swap, flags), swap(ag), swap(reward)).astype(jnp.int32)
+  return episode_summaries(env, steps, last_obs)["strategy"].astype(jnp.int32)
 
 
 @struct.dataclass
@@ -84,34 +83,30 @@ def rollout(env, policy: Policy, key, n_explore: int, n_test: int, progress, cfg
   `constrain` places batch arrays (sharding over devices)."""
   n = n_explore + n_test
   k_reset, k_noise, k_steps = jax.random.split(key, 3)
-  keys = constrain(jax.random.split(k_reset, n))
-  state = constrain(jax.vmap(env.reset, in_axes=(0, None))(keys, progress))
+  state = reset(env, k_reset, n, progress, constrain)
   explore = jnp.arange(n) < n_explore
   noise_std = constrain(jnp.where(explore, noise_scales(k_noise, n, cfg), 0.0))
   random_eps = constrain(jnp.where(explore, cfg.random_eps, 0.0))
 
-  def body(state, k):
-    u = policy.act(state.obs["observation"], state.obs["desired_goal"])
-    u = exploration_actions(k, u, noise_std, random_eps, cfg)
-    nxt = constrain(jax.vmap(env.step)(state, u))
-    test_flags = {f: nxt.info[f][n_explore:] for f in INFO_KEYS if f in nxt.info}
-    return nxt, (state.obs["observation"], state.obs["achieved_goal"], u, nxt.reward,
-                 test_flags)
+  def act(obs, k):
+    u = policy.act(obs["observation"], obs["desired_goal"])
+    return exploration_actions(k, u, noise_std, random_eps, cfg)
 
-  final, (o, ag, u, r, test_flags) = jax.lax.scan(
-      body, state, jax.random.split(k_steps, env.episode_length))
+  final, steps = unroll(env, state, act, jax.random.split(k_steps, env.episode_length),
+                        constrain)
   fault = final.info.get("physics_fault", jnp.zeros(n, bool))  # sticky within an episode
-  all_ag = jnp.concatenate([ag, final.obs["achieved_goal"][None]], 0)
-  test_strategy = _labels(env, test_flags, all_ag[:, n_explore:], r[:, n_explore:], n_test)
+  tested = lambda x: x[:, n_explore:]  # (time, env, ...) -> the test episodes
+  test_strategy = _labels(env, jax.tree.map(tested, steps),
+                          jax.tree.map(lambda x: x[n_explore:], final.obs), n_test)
   strategy = jnp.concatenate([jnp.full((n_explore,), -1, jnp.int32), test_strategy])
-  stats = RolloutStats(success=final.info["is_success"].astype(jnp.float32), ret=r.sum(0),
-                       fault=fault, strategy=strategy)
+  stats = RolloutStats(success=final.info["is_success"].astype(jnp.float32),
+                       ret=steps.reward.sum(0), fault=fault, strategy=strategy)
   explore_stats = jax.tree.map(lambda x: x[:n_explore], stats)
   test_stats = jax.tree.map(lambda x: x[n_explore:], stats)
   explored = lambda x: x[:, :n_explore]  # (time, env, ...) -> the exploration episodes
-  obs = jnp.concatenate([explored(o), final.obs["observation"][None, :n_explore]], 0)
-  ags = explored(all_ag)
+  obs = explored(trajectory(steps.obs["observation"], final.obs["observation"]))
+  ags = explored(trajectory(steps.obs["achieved_goal"], final.obs["achieved_goal"]))
   episodes = constrain(Episodes(obs=obs.swapaxes(0, 1), ag=ags.swapaxes(0, 1),
                                 g=final.obs["desired_goal"][:n_explore],
-                                u=explored(u).swapaxes(0, 1)))
+                                u=explored(steps.action).swapaxes(0, 1)))
   return episodes, explore_stats, test_stats

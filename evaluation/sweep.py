@@ -9,8 +9,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from mjx_envs.behaviour import episode_summary
-from mjx_envs.readout import INFO_KEYS
+from agents.unroll import box_path, episode_summaries, reset, trajectory, unroll
 
 
 def make_chunk_fn(env, chunk: int, record: bool = False, constrain=lambda x: x,
@@ -19,34 +18,23 @@ def make_chunk_fn(env, chunk: int, record: bool = False, constrain=lambda x: x,
   of the deterministic agents.policy.Policy; `constrain` places the batch arrays (sharding
   over devices); targets come from the region at global env step `progress`."""
   origin = jnp.asarray(env.scene.init_grip_pos, jnp.float32)
-  rest_z = float(env.scene.box_rest_z)
 
   def run(policy, key):
-    keys = constrain(jax.random.split(key, chunk))
-    state = constrain(jax.vmap(env.reset, in_axes=(0, None))(keys, progress))
-
-    def body(state, _):
-      u = policy.act(state.obs["observation"], state.obs["desired_goal"])
-      nxt = constrain(jax.vmap(env.step)(state, u))
-      flags = {k: nxt.info[k] for k in INFO_KEYS}
-      out = (flags, nxt.obs["achieved_goal"], nxt.reward)
-      if record:
-        out = out + (state.obs["observation"], u)
-      return nxt, out
-
-    final, outs = jax.lax.scan(body, state, None, length=env.episode_length)
-    flags, ag, reward = (jax.tree.map(lambda x: x.swapaxes(0, 1), v) for v in outs[:3])
-    box_pos = jnp.concatenate([state.obs["achieved_goal"][:, None], ag], 1)
-    cols = jax.vmap(lambda f, b, r: episode_summary(f, b, r, rest_z))(flags, box_pos, reward)
+    state = reset(env, key, chunk, progress, constrain)
+    act = lambda obs, _: policy.act(obs["observation"], obs["desired_goal"])
+    final, steps = unroll(env, state, act, constrain=constrain)
+    box_pos = box_path(steps, final.obs)
+    cols = episode_summaries(env, steps, final.obs)
     goal = state.obs["desired_goal"]
     cols.update(target_x=goal[:, 0] - origin[0], target_y=goal[:, 1] - origin[1],
                 target_distance=jnp.linalg.norm(goal[:, :2] - origin[:2], axis=-1),
                 box_x0=box_pos[:, 0, 0] - origin[0], box_y0=box_pos[:, 0, 1] - origin[1])
     records = None
     if record:
-      obs = jnp.concatenate([outs[3], final.obs["observation"][None]], 0).swapaxes(0, 1)
-      records = {"observation": obs, "action": outs[4].swapaxes(0, 1), "box_pos": box_pos,
-                 "desired_goal": goal, **flags}
+      obs = trajectory(steps.obs["observation"], final.obs["observation"])
+      records = {"observation": obs.swapaxes(0, 1), "action": steps.action.swapaxes(0, 1),
+                 "box_pos": box_pos, "desired_goal": goal,
+                 **{k: v.swapaxes(0, 1) for k, v in steps.flags.items()}}
     return cols, records
 
   return run
