@@ -1,10 +1,17 @@
 """Orbax checkpoints of the TrainingState (with the replay, so a resume is exact), each
 verified by the SHA-256 of its files.
 
+A checkpoint holds two items: STATE_ITEM, the whole state, which a resume restores, and
+WEIGHTS_ITEM, its Weights alone (agents/training.py: networks, normalizers, env steps; a few
+MB where the replay takes GBs), which eval, export and --init-from restore without reading the
+replay. A checkpoint written before the weights item has the state alone; its weights come
+from a restore of the whole state.
+
 After orbax has written a checkpoint, `sha256sums.json` beside its files records the size and
 digest of each. A restore checks them first: a damaged or truncated checkpoint is reported in
 one line naming the file, and the previous checkpoint is tried instead. A checkpoint without
 readable sums is unverified and passed over too, unless the caller allows unverified weights.
+A restore of the weights checks only the files it reads: the weights item's and the step's own.
 Entries of checkpoints/ that are not complete checkpoints (no orbax metadata) are ignored.
 """
 
@@ -23,7 +30,10 @@ SUMS_FILE = "sha256sums.json"
 # written by orbax once a checkpoint's files are complete (the step folder is renamed into
 # place with it)
 METADATA_FILE = "_CHECKPOINT_METADATA"
-ITEM = "default"  # the item name CheckpointManager gives a single StandardSave
+# the name CheckpointManager gives a single StandardSave: the whole state is found alike in
+# checkpoints written before the weights item and after
+STATE_ITEM = "default"
+WEIGHTS_ITEM = "weights"
 
 
 class CheckpointError(Exception):
@@ -72,10 +82,16 @@ def unverified_reason(step_dir: Path) -> str | None:
   return None if well_formed else f"its {SUMS_FILE} is malformed"
 
 
-def verify(step_dir: Path) -> str | None:
-  """None if every file of the checkpoint matches its recorded size and digest (sums that
-  unverified_reason accepts), else what is wrong (one line)."""
+def verify(step_dir: Path, item: str | None = None) -> str | None:
+  """None if every file of the checkpoint (with `item`: of that item, and the step's own
+  files beside the items) matches its recorded size and digest (sums that unverified_reason
+  accepts), else what is wrong (one line)."""
   sums = json.loads((step_dir / SUMS_FILE).read_text())
+  if item is not None:
+    sums = {rel: want for rel, want in sums.items()
+            if "/" not in rel or rel.startswith(item + "/")}
+    if not any(rel.startswith(item + "/") for rel in sums):
+      return f"its {SUMS_FILE} records no file of its {item} item"
   for rel, want in sums.items():
     p = step_dir / rel
     if not p.exists():
@@ -92,18 +108,21 @@ class SaveError(Exception):
 
 
 def save(mgr: ocp.CheckpointManager, epoch: int, ts) -> None:
-  """Save `ts` as the checkpoint of `epoch` and write its sums; SaveError (one line) where
-  the disk lacks its space (checked first: orbax's writer threads report a full disk in
-  hundreds of lines) or the write fails."""
+  """Save the TrainingState `ts` and its weights as the checkpoint of `epoch` and write its
+  sums; SaveError (one line) where the disk lacks its space (checked first: orbax's writer
+  threads report a full disk in hundreds of lines) or the write fails."""
   import shutil
-  need = sum(x.nbytes for x in jax.tree.leaves(ts))
+  weights = ts.weights()
+  need = sum(x.nbytes for x in jax.tree.leaves((ts, weights)))
   free = shutil.disk_usage(mgr.directory).free
   if free < need:
     raise SaveError(f"no space for the checkpoint of epoch {epoch} in {mgr.directory} (it needs "
                     f"{need / 2**20:,.0f} MiB, {free / 2**20:,.0f} MiB are free); the previous "
                     "checkpoints are kept")
   try:
-    mgr.save(epoch, args=ocp.args.StandardSave(ts), force=True)
+    mgr.save(epoch, args=ocp.args.Composite(**{STATE_ITEM: ocp.args.StandardSave(ts),
+                                                WEIGHTS_ITEM: ocp.args.StandardSave(weights)}),
+             force=True)
     mgr.wait_until_finished()
     if jax.process_index() == 0:
       write_sums(Path(mgr.directory) / str(epoch))
@@ -157,9 +176,32 @@ def restore_checked(run_dir: Path, like, epoch: int | None = None, warn=None,
   stderr); none left raises CheckpointError. A checkpoint that vanishes while it is read (a
   training rotating its checkpoints) falls back to the previous one, and the listing is read
   again up to `attempts` times."""
+  abstract = jax.tree.map(ocp.utils.to_shape_dtype_struct, like)
+  found, ts, verified, _ = _restore_latest(run_dir, lambda step_dir: (STATE_ITEM, abstract),
+                                           epoch, warn, allow_unverified, attempts)
+  return found, ts, verified
+
+
+def restore_weights(run_dir: Path, like, epoch: int | None = None, warn=None,
+                    allow_unverified: bool = False, attempts: int = 3):
+  """(epoch, Weights, verified) as restore_checked, from the weights item alone (`like`: a
+  TrainingState or its shapes, agents/training.py); from the whole state where a checkpoint
+  has no weights item (one written before it)."""
+  abstract = jax.tree.map(ocp.utils.to_shape_dtype_struct, like)
+  item_of = lambda step_dir: ((WEIGHTS_ITEM, abstract.weights())
+                              if (step_dir / WEIGHTS_ITEM).is_dir() else (STATE_ITEM, abstract))
+  found, restored, verified, item = _restore_latest(run_dir, item_of, epoch, warn,
+                                                    allow_unverified, attempts)
+  return found, (restored if item == WEIGHTS_ITEM else restored.weights()), verified
+
+
+def _restore_latest(run_dir: Path, item_of, epoch, warn, allow_unverified: bool,
+                    attempts: int):
+  """(epoch, restored, verified, item) of the latest checkpoint that verifies and restores;
+  item_of(step_dir) -> (the item to read, its abstract tree). A restore of the whole state
+  checks every file of the checkpoint, one of another item that item's."""
   warn = warn or (lambda msg: print(msg, file=sys.stderr))
   path = (Path(run_dir) / "checkpoints").absolute()
-  abstract = jax.tree.map(ocp.utils.to_shape_dtype_struct, like)
   for attempt in range(attempts):
     candidates = sorted(steps(run_dir), reverse=True)
     if epoch is not None:
@@ -169,13 +211,20 @@ def restore_checked(run_dir: Path, like, epoch: int | None = None, warn=None,
                             (f" for epoch {epoch}" if epoch is not None else ""))
     problems, vanished = [], False
     for i, step in enumerate(candidates):
+      step_dir = path / str(step)
       try:
-        problem, verified = _check(path / str(step), allow_unverified, step, warn)
+        item, abstract = item_of(step_dir)
+        problem, verified = _check(step_dir, allow_unverified, step, warn,
+                                   None if item == STATE_ITEM else item)
+        if problem is None and not (step_dir / item).is_dir():
+          if not step_dir.is_dir():
+            raise FileNotFoundError(step_dir)
+          problem = f"{step_dir / item} is missing"
         if problem is None:
           try:
             with ocp.StandardCheckpointer() as reader:
-              ts = reader.restore(path / str(step) / ITEM, abstract)
-            return step, ts, verified
+              restored = reader.restore(step_dir / item, abstract)
+            return step, restored, verified, item
           except FileNotFoundError:
             raise
           except Exception as e:  # orbax and TensorStore report bad files in many forms
@@ -191,12 +240,13 @@ def restore_checked(run_dir: Path, like, epoch: int | None = None, warn=None,
   raise CheckpointError(f"no good checkpoint under {path} ({'; '.join(problems)})")
 
 
-def _check(step_dir: Path, allow_unverified: bool, step: int, warn):
-  """(problem or None, verified) of one checkpoint before its restore; FileNotFoundError
-  where the checkpoint itself is gone (a missing file of one still there is damage)."""
+def _check(step_dir: Path, allow_unverified: bool, step: int, warn, item: str | None = None):
+  """(problem or None, verified) of one checkpoint (with `item`: of that item) before its
+  restore; FileNotFoundError where the checkpoint itself is gone (a missing file of one still
+  there is damage)."""
   reason = unverified_reason(step_dir)
   if reason is None:
-    problem = verify(step_dir)
+    problem = verify(step_dir, item)
     if problem is not None and not step_dir.is_dir():
       raise FileNotFoundError(step_dir)
     return problem, True

@@ -1,7 +1,8 @@
 """A run directory, read and written in one place: its config.json (train.py writes it; every
-reader checks it), the env and agent it describes, its latest good checkpoint, and the policy
-alone exported from it (POLICY_FILE: the actor's weights and the normalizers, well under 1 MB,
-checked by its SHA-256) or a copy with its replay emptied. train.py and eval.py go through it.
+reader checks it), the env and agent it describes, its latest good checkpoint (the whole state,
+or its weights alone), and the policy alone exported from it (POLICY_FILE: the actor's weights
+and the normalizers, well under 1 MB, checked by its SHA-256) or a copy with its replay
+emptied. train.py and eval.py go through it.
 """
 
 from __future__ import annotations
@@ -112,12 +113,12 @@ def export_policy(run_dir: Path, out: Path) -> int:
   digest); returns its epoch."""
   import shutil
   from flax import serialization
-  env, agent, ts, epoch = load_run(run_dir, "native")
+  _, _, weights, epoch, _ = load_weights_checked(run_dir, "native")
   out = Path(out)
   out.mkdir(parents=True, exist_ok=True)
-  blob = serialization.to_bytes({"actor_params": ts.actor_params, "norm_o": ts.norm_o,
-                                 "norm_g": ts.norm_g, "epoch": epoch,
-                                 "env_steps": int(ts.env_steps)})
+  blob = serialization.to_bytes({"actor_params": weights.actor_params, "norm_o": weights.norm_o,
+                                 "norm_g": weights.norm_g, "epoch": epoch,
+                                 "env_steps": int(weights.env_steps)})
   (out / POLICY_FILE).write_bytes(blob)
   (out / (POLICY_FILE + ".sha256")).write_text(hashlib.sha256(blob).hexdigest() + "\n")
   shutil.copy(config_path(run_dir), config_path(out))
@@ -133,9 +134,9 @@ def load_policy(run_dir: Path, backend: str, mesh=None, max_envs: int = 0, env_s
   run_dir = Path(run_dir)
   path = run_dir / POLICY_FILE
   if not path.exists():
-    env, agent, ts, epoch, verified = load_run_checked(run_dir, backend, mesh, max_envs,
-                                                       env_set, allow_unverified)
-    return env, agent.policy(ts), epoch, int(ts.env_steps), verified
+    env, agent, weights, epoch, verified = load_weights_checked(run_dir, backend, max_envs,
+                                                                env_set, allow_unverified)
+    return env, agent.policy(weights), epoch, int(weights.env_steps), verified
   import jax
   import numpy as np
   from flax import serialization
@@ -178,21 +179,38 @@ def load_run_checked(run_dir: Path, backend: str, mesh=None, max_envs: int = 0, 
   """load_run's (env, agent, training state, epoch) and whether its checksums verified."""
   import jax
   from agents import checkpoint
+  # restored on one device, as the agent is made without the mesh
+  restore = lambda agent: checkpoint.restore_checked(run_dir, agent.init(jax.random.PRNGKey(0)),
+                                                     allow_unverified=allow_unverified)
+  return _load_checked(run_dir, backend, max_envs, env_set, restore)
 
+
+def load_weights_checked(run_dir: Path, backend: str, max_envs: int = 0, env_set=(),
+                         allow_unverified: bool = False):
+  """(env, agent, Weights, epoch, verified) of a run's latest good checkpoint, read from its
+  weights item alone (agents/checkpoint.py: the replay is never read)."""
+  from agents import checkpoint
+  restore = lambda agent: checkpoint.restore_weights(run_dir, agent.state_shapes(),
+                                                     allow_unverified=allow_unverified)
+  return _load_checked(run_dir, backend, max_envs, env_set, restore)
+
+
+def _load_checked(run_dir: Path, backend: str, max_envs: int, env_set, restore):
+  """(env, agent, what restore(agent) -> (epoch, it, verified) restored, epoch, verified),
+  each fault a RunError."""
+  from agents import checkpoint
   run_dir = Path(run_dir)
   settings = _config(run_dir)
   if checkpoint.latest_epoch(run_dir) is None:
     raise RunError(f"{run_dir} has no checkpoint (train longer, or check --out)")
   env, agent = _env_and_agent(run_dir, settings, backend, max_envs, env_set)
-  # restored on one device: the sweep needs only the weights and the normaliser
   try:
-    epoch, ts, verified = checkpoint.restore_checked(run_dir, agent.init(jax.random.PRNGKey(0)),
-                                                     allow_unverified=allow_unverified)
+    epoch, restored, verified = restore(agent)
   except checkpoint.CheckpointError as e:
     raise RunError(f"cannot restore {run_dir}: {e}") from None
-  if not bool(agent.params_finite(ts)):
+  if not bool(agent.params_finite(restored)):
     raise RunError(f"the checkpoint of epoch {epoch} in {run_dir} holds non-finite weights")
-  return env, agent, ts, epoch, verified
+  return env, agent, restored, epoch, verified
 
 
 def slim_run(src: Path, dst: Path) -> tuple[int, int]:

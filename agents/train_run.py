@@ -47,8 +47,8 @@ def cli(argv: list[str]) -> int:
 
 
 def load_init_source(src_dir: Path, agent, env, allow_unverified: bool = False):
-  """The weights and normalizers of another run's latest good checkpoint, refused in one line
-  if its networks do not fit this env."""
+  """The Weights (agents/training.py) of another run's latest good checkpoint, read from its
+  weights item alone, refused in one line if its networks do not fit this env."""
   import jax
   from agents import checkpoint, run_dir
   from agents.run_config import ConfigError
@@ -66,10 +66,9 @@ def load_init_source(src_dir: Path, agent, env, allow_unverified: bool = False):
         f"{src_env.observation_size}, goal {src_env.goal_size}); {env.name} needs observation "
         f"{env.observation_size}, goal {env.goal_size}")
   # compared by shape before anything is restored (nothing allocated for either)
-  def net_shapes(a):
-    ts = a.state_shapes()
-    return jax.tree.map(lambda x: x.shape, (ts.actor_params, ts.critic_params))
-  theirs, ours = net_shapes(src_agent), net_shapes(agent)
+  src_shapes = src_agent.state_shapes()
+  net_shapes = lambda ts: jax.tree.map(lambda x: x.shape, (ts.actor_params, ts.critic_params))
+  theirs, ours = net_shapes(src_shapes), net_shapes(agent.state_shapes())
   if jax.tree.structure(theirs) != jax.tree.structure(ours) or \
       jax.tree.leaves(theirs) != jax.tree.leaves(ours):
     raise UsageError(
@@ -77,8 +76,8 @@ def load_init_source(src_dir: Path, agent, env, allow_unverified: bool = False):
         f"norm {src_agent.cfg.critic_layer_norm}) do not fit this run's (hidden "
         f"{agent.cfg.hidden}, critic layer norm {agent.cfg.critic_layer_norm})")
   try:
-    _, src = checkpoint.restore(src_dir, src_agent.init(jax.random.PRNGKey(0)),
-                                allow_unverified=allow_unverified)
+    _, src, _ = checkpoint.restore_weights(src_dir, src_shapes,
+                                           allow_unverified=allow_unverified)
   except checkpoint.CheckpointError as e:
     raise UsageError(f"--init-from: {e}") from None
   return src

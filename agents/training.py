@@ -35,6 +35,24 @@ class TrainingState:
   grad_steps: jax.Array  # () int32
   key: jax.Array
 
+  def weights(self) -> Weights:
+    return Weights(self.actor_params, self.critic_params, self.target_actor_params,
+                   self.target_critic_params, self.norm_o, self.norm_g, self.env_steps)
+
+
+@struct.dataclass
+class Weights:
+  """What of a TrainingState a policy or a warm start needs, without the replay and the
+  optimizer states: a checkpoint saves it as an item of its own (agents/checkpoint.py), which
+  eval, export and --init-from read alone."""
+  actor_params: dict
+  critic_params: dict
+  target_actor_params: dict
+  target_critic_params: dict
+  norm_o: normalizer.NormalizerState
+  norm_g: normalizer.NormalizerState
+  env_steps: jax.Array  # () int32: exploration env steps of the state
+
 
 def optimizer(lr: float, max_grad_norm: float) -> optax.GradientTransformation:
   """Adam, after clipping the gradient to max_grad_norm (global norm) where it is > 0."""
@@ -113,8 +131,8 @@ class DDPGHER:
                                      self.cfg.replay_strategy, self.cfg.replay_k,
                                      self.cfg.n_step, self.gamma))
 
-  def policy(self, ts: TrainingState) -> Policy:
-    """The deterministic policy of a state: its actor and normalizers."""
+  def policy(self, ts: TrainingState | Weights) -> Policy:
+    """The deterministic policy of a state (or of its weights): its actor and normalizers."""
     return Policy(ts.actor_params, ts.norm_o, ts.norm_g, self.actor, self.cfg.norm_clip)
 
   def sample(self, key, ts: TrainingState, batch_size: int | None = None):
@@ -247,7 +265,7 @@ class DDPGHER:
         metrics.update(strategy_sums(test_stats))
     return ts, metrics
 
-  def params_finite(self, ts: TrainingState):
+  def params_finite(self, ts: TrainingState | Weights):
     """Whether every weight of the networks and their targets is finite."""
     nets = (ts.actor_params, ts.critic_params, ts.target_actor_params, ts.target_critic_params)
     return jnp.all(jnp.stack([jnp.isfinite(x).all() for x in jax.tree.leaves(nets)]))

@@ -164,19 +164,95 @@ def test_a_damaged_checkpoint_is_named_and_the_previous_one_is_used(two_epoch_ru
                                                                       capsys):
   import eval as evaluate
   run = _copy(two_epoch_run, tmp_path, "damaged")
-  target = _largest_file(run / "checkpoints" / "2")
+  target = _largest_file(run / "checkpoints" / "2")  # of the replay, in the whole state
+  assert target.relative_to(run / "checkpoints" / "2").parts[0] == checkpoint.STATE_ITEM
   data = bytearray(target.read_bytes())
   data[: min(4096, len(data))] = bytes(min(4096, len(data)))  # overwritten, size unchanged
   target.write_bytes(bytes(data))
   _, _, _, epoch = evaluate.load_run(run, "native")
   err = capsys.readouterr().err
   assert epoch == 1 and str(target) in err and "falling back to epoch 1" in err
-  # truncated too: no checkpoint left, one line
-  other = _largest_file(run / "checkpoints" / "1")
-  other.write_bytes(other.read_bytes()[:10])
+  # the policy is read from the weights item alone, whose files are intact
+  assert evaluate.load_policy(run, "native")[2] == 2
+  # the weights damaged too, in both checkpoints: no checkpoint left, one line
+  for step in ("2", "1"):
+    weights = _largest_file(run / "checkpoints" / step / checkpoint.WEIGHTS_ITEM)
+    weights.write_bytes(weights.read_bytes()[:10])
   assert evaluate.main([str(run), "--episodes", "2", "--backend", "native"]) == 2
   errors = _errors(capsys, "eval.py: error:")
   assert len(errors) == 1 and "no good checkpoint" in errors[0]
+
+
+def _trees_equal(a, b) -> bool:
+  return jax.tree.structure(a) == jax.tree.structure(b) and all(
+      np.array_equal(x, y) for x, y in zip(jax.tree.leaves(a), jax.tree.leaves(b)))
+
+
+def _assert_trained_policy(loaded, trained):
+  """load_policy's (env, Policy, epoch, env steps, verified) hold the trained weights."""
+  _, policy, _, env_steps, verified = loaded
+  assert verified and env_steps == int(trained.env_steps)
+  assert _trees_equal(policy.actor_params, trained.actor_params)
+  assert _trees_equal((policy.norm_o, policy.norm_g), (trained.norm_o, trained.norm_g))
+
+
+def test_eval_export_and_init_from_read_the_weights_item_alone(two_epoch_run, tmp_path,
+                                                              capsys):
+  """Without the whole state (the replay) in any checkpoint, its sums written anew, a run still
+  evaluates, exports and starts another with the weights it trained; a resume needs it."""
+  import shutil
+  import eval as evaluate
+  import train
+  from agents import run_dir as runs
+  from agents.train_run import load_init_source
+  run = _copy(two_epoch_run, tmp_path, "weights_only")
+  env, agent, ts, epoch = runs.load_run(run, "native")
+  trained = ts.weights()
+  assert not _trees_equal(trained.actor_params, agent.init(jax.random.PRNGKey(0)).actor_params)
+  for step in checkpoint.steps(run):
+    step_dir = run / "checkpoints" / str(step)
+    shutil.rmtree(step_dir / checkpoint.STATE_ITEM)
+    checkpoint.write_sums(step_dir)
+  loaded = runs.load_policy(run, "native")
+  assert loaded[2] == epoch
+  _assert_trained_policy(loaded, trained)
+  assert evaluate.main([str(run), "--episodes", "4", "--record-steps", "0", "--chunk", "4",
+                        "--backend", "native", "--out", str(tmp_path / "eval")]) == 0
+  assert evaluate.main(["export", str(run), "--out", str(tmp_path / "policy")]) == 0
+  _assert_trained_policy(runs.load_policy(tmp_path / "policy", "native"), trained)
+  src = load_init_source(run, agent, env)
+  assert _trees_equal(src, trained)  # critics and targets too
+  capsys.readouterr()
+  assert train.main(_tiny(run, total_steps=300, batch_size=128, resume=True)) == 2
+  errors = _errors(capsys, "train.py: error:")
+  assert len(errors) == 1 and "no good checkpoint" in errors[0]
+  assert f"{checkpoint.STATE_ITEM} is missing" in errors[0]
+
+
+def test_a_checkpoint_of_the_whole_state_alone_still_loads(two_epoch_run, tmp_path):
+  """A checkpoint written before the weights item (orbax's single item, the whole state)
+  evaluates and exports with its weights, and resumes whole."""
+  import shutil
+  import orbax.checkpoint as ocp
+  import eval as evaluate
+  from agents import run_dir as runs
+  _, agent, ts, epoch = runs.load_run(two_epoch_run, "native")
+  old = tmp_path / "old"
+  old.mkdir()
+  shutil.copy(runs.config_path(two_epoch_run), runs.config_path(old))
+  mgr = checkpoint.manager(old)
+  mgr.save(epoch, args=ocp.args.StandardSave(ts), force=True)  # as checkpoints were saved
+  mgr.wait_until_finished()
+  step_dir = old / "checkpoints" / str(epoch)
+  checkpoint.write_sums(step_dir)
+  assert [p.name for p in step_dir.iterdir() if p.is_dir()] == [checkpoint.STATE_ITEM]
+  _assert_trained_policy(runs.load_policy(old, "native"), ts.weights())
+  assert evaluate.main([str(old), "--episodes", "4", "--record-steps", "0", "--chunk", "4",
+                        "--backend", "native", "--out", str(tmp_path / "eval")]) == 0
+  assert evaluate.main(["export", str(old), "--out", str(tmp_path / "policy")]) == 0
+  _assert_trained_policy(runs.load_policy(tmp_path / "policy", "native"), ts.weights())
+  found, back = checkpoint.restore(old, agent.init(jax.random.PRNGKey(0)))
+  assert found == epoch and _trees_equal(back, ts)
 
 
 def test_resume_falls_back_to_the_previous_good_checkpoint(two_epoch_run, tmp_path, capsys):
