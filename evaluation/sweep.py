@@ -9,8 +9,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from mjx_envs.behaviour import episode_summary
-from mjx_envs.readout import INFO_KEYS
+from agents.unroll import box_path, episode_summaries, reset, trajectory, unroll
 
 
 def make_chunk_fn(env, chunk: int, record: bool = False, constrain=lambda x: x,
@@ -19,46 +18,36 @@ def make_chunk_fn(env, chunk: int, record: bool = False, constrain=lambda x: x,
   of the deterministic agents.policy.Policy; `constrain` places the batch arrays (sharding
   over devices); targets come from the region at global env step `progress`."""
   origin = jnp.asarray(env.scene.init_grip_pos, jnp.float32)
-  rest_z = float(env.scene.box_rest_z)
 
   def run(policy, key):
-    keys = constrain(jax.random.split(key, chunk))
-    state = constrain(jax.vmap(env.reset, in_axes=(0, None))(keys, progress))
-
-    def body(state, _):
-      u = policy.act(state.obs["observation"], state.obs["desired_goal"])
-      nxt = constrain(jax.vmap(env.step)(state, u))
-      flags = {k: nxt.info[k] for k in INFO_KEYS}
-      out = (flags, nxt.obs["achieved_goal"], nxt.reward)
-      if record:
-        out = out + (state.obs["observation"], u)
-      return nxt, out
-
-    final, outs = jax.lax.scan(body, state, None, length=env.episode_length)
-    flags, ag, reward = (jax.tree.map(lambda x: x.swapaxes(0, 1), v) for v in outs[:3])
-    box_pos = jnp.concatenate([state.obs["achieved_goal"][:, None], ag], 1)
-    cols = jax.vmap(lambda f, b, r: episode_summary(f, b, r, rest_z))(flags, box_pos, reward)
+    state = reset(env, key, chunk, progress, constrain)
+    act = lambda obs, _: policy.act(obs["observation"], obs["desired_goal"])
+    final, steps = unroll(env, state, act, constrain=constrain)
+    box_pos = box_path(steps, final.obs)
+    cols = episode_summaries(env, steps, final.obs)
     goal = state.obs["desired_goal"]
     cols.update(target_x=goal[:, 0] - origin[0], target_y=goal[:, 1] - origin[1],
                 target_distance=jnp.linalg.norm(goal[:, :2] - origin[:2], axis=-1),
                 box_x0=box_pos[:, 0, 0] - origin[0], box_y0=box_pos[:, 0, 1] - origin[1])
     records = None
     if record:
-      obs = jnp.concatenate([outs[3], final.obs["observation"][None]], 0).swapaxes(0, 1)
-      records = {"observation": obs, "action": outs[4].swapaxes(0, 1), "box_pos": box_pos,
-                 "desired_goal": goal, **flags}
+      obs = trajectory(steps.obs["observation"], final.obs["observation"])
+      records = {"observation": obs.swapaxes(0, 1), "action": steps.action.swapaxes(0, 1),
+                 "box_pos": box_pos, "desired_goal": goal,
+                 **{k: v.swapaxes(0, 1) for k, v in steps.flags.items()}}
     return cols, records
 
   return run
 
 
-def sweep(env, policy, episodes: int, chunk: int, key, record_steps: int, progress=None,
-          mesh=None, timing: dict | None = None, env_progress: float = 0.0):
+def sweep(env, policy, episodes: int, chunk: int, key, record_steps: int, on_chunk=None,
+          mesh=None, timing: dict | None = None, progress: float = 0.0):
   """Columns of `episodes` episodes (numpy), and per-step records of the first record_steps.
   With a mesh, each chunk's episodes are sharded over its devices. `timing`, if given, gets
   compile_s, start (perf_counter when the sweep begins, after compile) and sweep_s (the
-  episodes after compile, host transfers included). env_progress: the global env step whose
-  target region the episodes sample (the moving and expanding target experiments)."""
+  episodes after compile, host transfers included). on_chunk(done, total), if given, is
+  called after each chunk is fetched. progress: the global env step whose target region the
+  episodes sample (the moving and expanding target experiments)."""
   timing = {} if timing is None else timing
   from agents import sharding
   shards = sharding.n_shards(mesh)
@@ -69,7 +58,7 @@ def sweep(env, policy, episodes: int, chunk: int, key, record_steps: int, progre
     replicated = jax.sharding.NamedSharding(mesh, jax.sharding.PartitionSpec())
     policy = jax.device_put(policy, replicated)
   fns = [jax.jit(make_chunk_fn(env, chunk, record=rec, constrain=constrain,
-                               progress=env_progress))
+                               progress=progress))
          for rec in ([False, True] if record_steps > 0 else [False])]
   # compiled ahead, side by side (XLA compiles release the GIL), so the sweep is timed alone
   t0 = time.perf_counter()
@@ -97,8 +86,8 @@ def sweep(env, policy, episodes: int, chunk: int, key, record_steps: int, progre
     if r is not None:
       keep = min(take, record_steps - start)
       recs.append({k: np.asarray(v)[:keep] for k, v in r.items()})
-    if progress is not None:
-      progress(start + take, episodes)
+    if on_chunk is not None:
+      on_chunk(start + take, episodes)
   timing["sweep_s"] = time.perf_counter() - t0
   columns = {k: np.concatenate([c[k] for c in cols]) for k in cols[0]}
   columns["episode"] = np.arange(episodes)
