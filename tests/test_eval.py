@@ -228,14 +228,23 @@ def test_gl_is_asked_for_only_with_render():
   assert lines[1].startswith("error: --render needs offscreen GL") and "no-such-gl" in lines[1]
 
 
-def test_the_pretrained_wall_policy_evaluates_on_a_fresh_clone(tmp_path):
-  """pretrained/wall (committed, < 1 MB) loads, verifies its checksum and succeeds: a trained
-  policy, not a fresh one (a fresh one succeeds about never on Wall)."""
+# each committed policy with a success rate well under its measured one (RESULTS.md: Wall
+# 0.69, Ditch 0.16, Wall-TargetNear 0.22 over 20,000 native episodes); a fresh policy
+# succeeds in about 0.01 of these episodes
+PRETRAINED = {"wall": 0.3, "ditch": 0.04, "wall_target_near": 0.06}
+
+
+@pytest.mark.parametrize("name", sorted(PRETRAINED))
+def test_a_pretrained_policy_evaluates_on_a_fresh_clone(tmp_path, name):
+  """pretrained/NAME (committed, < 1 MB) loads, verifies its checksum and succeeds: a trained
+  policy of its own env, not a fresh one."""
   import eval as evaluate
   root = Path(__file__).resolve().parents[1]
-  policy = root / "pretrained" / "wall"
+  policy = root / "pretrained" / name
   assert sum(p.stat().st_size for p in policy.iterdir()) < 1_000_000
-  assert evaluate.main([str(policy), "--episodes", "64", "--record-steps", "0", "--chunk", "64",
+  assert json.loads((policy / "config.json").read_text())["env"] == name
+  assert evaluate.main([str(policy), "--episodes", "128", "--record-steps", "0", "--chunk", "128",
                         "--backend", "native", "--out", str(tmp_path / "eval")]) == 0
   rows = {r["strategy"]: r for r in csv.DictReader((tmp_path / "eval" / "summary.csv").open())}
-  assert int(rows["all"]["episodes"]) == 64 and float(rows["all"]["success_rate"]) > 0.05
+  assert int(rows["all"]["episodes"]) == 128
+  assert float(rows["all"]["success_rate"]) > PRETRAINED[name]
