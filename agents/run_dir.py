@@ -177,10 +177,10 @@ def load_run(run_dir: Path, backend: str, mesh=None, max_envs: int = 0, env_set=
 def load_run_checked(run_dir: Path, backend: str, mesh=None, max_envs: int = 0, env_set=(),
                      allow_unverified: bool = False):
   """load_run's (env, agent, training state, epoch) and whether its checksums verified."""
-  import jax
   from agents import checkpoint
-  # restored on one device, as the agent is made without the mesh
-  restore = lambda agent: checkpoint.restore_checked(run_dir, agent.init(jax.random.PRNGKey(0)),
+  # restored into the state's shapes (nothing allocated before the restore: the replay of a
+  # GPU run takes GBs), on one device, as the agent is made without the mesh
+  restore = lambda agent: checkpoint.restore_checked(run_dir, agent.state_shapes(),
                                                      allow_unverified=allow_unverified)
   return _load_checked(run_dir, backend, max_envs, env_set, restore)
 

@@ -104,7 +104,7 @@ def resolve(args: TrainArgs, backend: str) -> dict:
   except ValueError as e:
     raise UsageError(f"--preset: {e}") from None
   settings = {k: v for k, v in dataclasses.asdict(args).items()
-         if k not in ("agent", "given_flags", "allow_unverified")}
+              if k not in ("agent", "given_flags", "allow_unverified")}
   return {**settings, **agent_settings(agent), "backend": backend}
 
 

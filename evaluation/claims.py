@@ -47,14 +47,14 @@ def load_runs(run_dirs, eval_dir: str = "eval") -> list[Run]:
   from agents.run_dir import read_config
   runs = []
   for d in map(Path, run_dirs):
-    cfg = read_config(d, required=("env",))  # its env is all it needs
+    settings = read_config(d, required=("env",))  # its env is all it needs
     episodes = None
     path = d / eval_dir / "episodes.parquet"
     if path.exists():
       t = tables.read_parquet(path)
       keep = ~np.asarray(t.get("physics_fault", np.zeros(len(t["success"]))), bool)
       episodes = {k: np.asarray(v)[keep] for k, v in t.items()}
-    runs.append(Run(d.name, cfg["env"], read_metrics(d / "metrics.csv"), episodes))
+    runs.append(Run(d.name, settings["env"], read_metrics(d / "metrics.csv"), episodes))
   return runs
 
 

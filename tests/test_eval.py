@@ -230,7 +230,7 @@ def test_gl_is_asked_for_only_with_render():
 
 # each committed policy with a success rate well under its measured one (RESULTS.md: Wall
 # 0.69, Ditch 0.16, Wall-TargetNear 0.22 over 20,000 native episodes); a fresh policy
-# succeeds in about 0.01 of these episodes
+# succeeded in 0 (Wall, Ditch) and 0.002 (Wall-TargetNear) of 512 such episodes, two inits each
 PRETRAINED = {"wall": 0.3, "ditch": 0.04, "wall_target_near": 0.06}
 
 
