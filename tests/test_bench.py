@@ -191,3 +191,24 @@ def test_plot_curves_draws_each_run_and_refuses_bad_input(tmp_path):
   with pytest.raises(SystemExit, match="no column 'share_punch'"):
     plot_curves.main(plot_curves.Args((f"a={tmp_path / 'a.csv'}",), out=str(out),
                                       column="share_punch"))
+
+
+def test_matmul_rate_counts_two_n_cubed_per_product_and_refuses_unknown_dtypes(capsys):
+  import jax.numpy as jnp
+  import numpy as np
+  import matmul_rate
+  # the chain is 20 dependent products, each scaled by 0.01 and cast back to the dtype
+  fn, k = matmul_rate.product_chain(jnp.float32, n_products=3)
+  a, b = np.eye(4, dtype=np.float32) * 2, np.full((4, 4), 1.0, np.float32)
+  expect = a
+  for _ in range(3):
+    expect = expect @ b * 0.01
+  np.testing.assert_allclose(fn(a, b), expect, rtol=1e-6)
+  rows = matmul_rate.main(matmul_rate.Args(sizes=(32,), dtypes=("float32", "bfloat16"), repeats=2,
+                                           json=True))
+  printed = [json.loads(line) for line in capsys.readouterr().out.splitlines()]
+  assert printed == rows and [r["dtype"] for r in rows] == ["float32", "bfloat16"]
+  for r in rows:
+    assert r["gflops"] == pytest.approx(2 * 32**3 / (r["us_per_product"] * 1e-6) / 1e9, rel=0.01)
+  with pytest.raises(SystemExit, match="unknown dtype"):
+    matmul_rate.main(matmul_rate.Args(dtypes=("float16",)))
