@@ -92,21 +92,21 @@ class EvalError(Exception):
   """A problem with the inputs, reported as one line."""
 
 
-def load_run(run_dir: Path, backend: str, mesh=None, max_envs: int = 0, env_set=()):
+def load_run(run_dir: Path, backend: str, max_envs: int = 0, env_set=()):
   """agents.run_dir.load_run, its errors as EvalError."""
   from agents import run_dir as runs
   try:
-    return runs.load_run(run_dir, backend, mesh, max_envs, env_set)
+    return runs.load_run(run_dir, backend, max_envs, env_set)
   except runs.RunError as e:
     raise EvalError(str(e)) from None
 
 
-def load_policy(run_dir: Path, backend: str, mesh=None, max_envs: int = 0, env_set=(),
+def load_policy(run_dir: Path, backend: str, max_envs: int = 0, env_set=(),
                 allow_unverified: bool = False):
   """agents.run_dir.load_policy (a run or an exported policy), its errors as EvalError."""
   from agents import run_dir as runs
   try:
-    return runs.load_policy(run_dir, backend, mesh, max_envs, env_set, allow_unverified)
+    return runs.load_policy(run_dir, backend, max_envs, env_set, allow_unverified)
   except runs.RunError as e:
     raise EvalError(str(e)) from None
 
@@ -171,7 +171,7 @@ def evaluate(args: EvalArgs) -> int:
     raise EvalError("the warp backend runs on one device (--devices 1)")
   chunk = args.chunk or (8192 if backend in ("mjx", "warp") else 512)
   env, policy, epoch, env_steps, verified = load_policy(
-      run_dir, backend, mesh, max_envs=min(chunk, args.episodes), env_set=args.env_set,
+      run_dir, backend, max_envs=min(chunk, args.episodes), env_set=args.env_set,
       allow_unverified=args.allow_unverified)
   out = Path(args.out) if args.out else run_dir / "eval"
   try:

@@ -127,7 +127,7 @@ def export_policy(run_dir: Path, out: Path) -> int:
   return epoch
 
 
-def load_policy(run_dir: Path, backend: str, mesh=None, max_envs: int = 0, env_set=(),
+def load_policy(run_dir: Path, backend: str, max_envs: int = 0, env_set=(),
                 allow_unverified: bool = False):
   """(env, Policy, epoch, env steps, verified) of a run's latest good checkpoint, or of an
   exported policy (a directory with POLICY_FILE, always verified by its digest)."""
@@ -165,16 +165,16 @@ def load_policy(run_dir: Path, backend: str, mesh=None, max_envs: int = 0, env_s
   return env, policy, int(saved["epoch"]), int(saved["env_steps"]), True
 
 
-def load_run(run_dir: Path, backend: str, mesh=None, max_envs: int = 0, env_set=(),
+def load_run(run_dir: Path, backend: str, max_envs: int = 0, env_set=(),
              allow_unverified: bool = False):
   """(env, agent, training state, epoch) of a run's latest good checkpoint; max_envs: the
   largest vmapped batch the env will see (the warp backend sizes its contact pool for it);
   env_set: KEY=VALUE settings applied over the run's own; a checkpoint without readable
   checksums only where allow_unverified."""
-  return load_run_checked(run_dir, backend, mesh, max_envs, env_set, allow_unverified)[:4]
+  return load_run_checked(run_dir, backend, max_envs, env_set, allow_unverified)[:4]
 
 
-def load_run_checked(run_dir: Path, backend: str, mesh=None, max_envs: int = 0, env_set=(),
+def load_run_checked(run_dir: Path, backend: str, max_envs: int = 0, env_set=(),
                      allow_unverified: bool = False):
   """load_run's (env, agent, training state, epoch) and whether its checksums verified."""
   from agents import checkpoint
