@@ -229,9 +229,10 @@ def test_gl_is_asked_for_only_with_render():
 
 
 # each committed policy with a success rate well under its measured one (RESULTS.md: Wall
-# 0.69, Ditch 0.16, Wall-TargetNear 0.22 over 20,000 native episodes); a fresh policy
-# succeeded in 0 (Wall, Ditch) and 0.002 (Wall-TargetNear) of 512 such episodes, two inits each
-PRETRAINED = {"wall": 0.3, "ditch": 0.04, "wall_target_near": 0.06}
+# 0.69, Ditch 0.31, Wall-TargetNear 0.39 over 20,000 native episodes; 128 episodes put the
+# thresholds 4-5 standard errors below); a fresh policy succeeded in 0 (Wall, Ditch) and
+# 0.002 (Wall-TargetNear) of 512 such episodes, two inits each
+PRETRAINED = {"wall": 0.3, "ditch": 0.12, "wall_target_near": 0.15}
 
 
 @pytest.mark.parametrize("name", sorted(PRETRAINED))
