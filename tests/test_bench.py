@@ -197,7 +197,7 @@ def test_matmul_rate_counts_two_n_cubed_per_product_and_refuses_unknown_dtypes(c
   import jax.numpy as jnp
   import numpy as np
   import matmul_rate
-  # the chain is 20 dependent products, each scaled by 0.01 and cast back to the dtype
+  # the chain is n_products dependent products, each scaled by 0.01 and cast back to the dtype
   fn, k = matmul_rate.product_chain(jnp.float32, n_products=3)
   a, b = np.eye(4, dtype=np.float32) * 2, np.full((4, 4), 1.0, np.float32)
   expect = a
