@@ -9,10 +9,10 @@ from __future__ import annotations
 
 import dataclasses
 import multiprocessing
+import multiprocessing.connection
 import os
 import signal
 import sys
-import time
 from pathlib import Path
 
 POLL_S = 10.0
@@ -69,8 +69,9 @@ def run_seeds(main, args, seeds, base: str) -> int:
   previous = signal.signal(signal.SIGINT, lambda *_: print(
       "\ninterrupt: the seeds finish their epochs and checkpoint", file=sys.stderr))
   try:
-    while any(p.is_alive() for p in procs):
-      time.sleep(POLL_S if all(p.is_alive() for p in procs) else 1.0)
+    while alive := [p.sentinel for p in procs if p.is_alive()]:
+      # wakes when a seed ends, not a whole poll later
+      multiprocessing.connection.wait(alive, timeout=POLL_S)
       print(_status(dirs, seeds), file=sys.stderr)
   finally:
     signal.signal(signal.SIGINT, previous)

@@ -10,7 +10,7 @@
 # train:    bench/train_throughput.py --update-only at batch 8192 and 32768 (train_full: every
 #           phase of a cycle with the mjx training defaults);
 # compile:  bench/compile_epoch.py (test in or after the cycles) at the sizes of an 8192-env
-#           wall run, sensors skipped or not;
+#           wall run;
 # push:     a Push run with the mjx defaults for PUSH_SECONDS of training (default 330);
 # wall:     a Wall run with the mjx defaults for WALL_SECONDS of training (default 400);
 # eval:     500,000 eval episodes of the Wall run, or of EVAL_RUN (the sweep timing).
@@ -67,7 +67,6 @@ for part in "$@"; do
         "$E --batch 16384 --env-set max_contact_points=12" \
         "$E --batch 16384 --env-set n_substeps=10 physics_timestep=0.0046" \
         "$E --batch 16384 --env-set solver_iterations=6 ls_iterations=8" \
-        "$E --batch 16384 --env-set sensors_last_substep_only=True" \
         "$P --env-set $old" \
         "$P"; do
       ( $cmd 2>&1 | quiet > "$runs/variant_$i.log" ) &
@@ -105,11 +104,10 @@ for part in "$@"; do
         --batch-size $b --n-batches 200 --buffer-size 10000000 --seconds 3 --json 2>&1 | quiet
     done | tee "$out/train_throughput.json"
     ;;
-  compile)  # the epoch with the test in the cycles and after them; sensors skipped or not
+  compile)  # the epoch with the test in the cycles and after them
     C="python3 bench/compile_epoch.py --env wall --backend mjx --num-envs 8192 --num-test-envs 1000
        --batch-size 8192 --n-batches 200 --n-cycles 10 --buffer-size 10000000 --json"
-    { $C 2>&1 | quiet; $C --env-set sensors_last_substep_only=True 2>&1 | quiet; } \
-      | tee "$out/compile_epoch.json"
+    $C 2>&1 | quiet | tee "$out/compile_epoch.json"
     ;;
   train_full)  # every phase of a cycle with the mjx training defaults
     python3 bench/train_throughput.py --env wall --backend mjx --num-envs 8192 \

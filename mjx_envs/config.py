@@ -44,10 +44,6 @@ class TaskConfig:
   max_contact_points: int = -1
   """MJX only: keep at most this many contacts per contact dimension (the deepest); -1 keeps
   all. Native MuJoCo always keeps every contact."""
-  sensors_last_substep_only: bool = False
-  """MJX only: compute sensors on the last substep of an env step alone (the values read are
-  the same). Saves the sensor stage on the other substeps, but puts two copies of the MJX step
-  in every program: 1.5x the compile time of a training epoch (BENCHMARKS.md)."""
 
   has_object: bool = True
   """Whether the task has the box (False for Reach)."""

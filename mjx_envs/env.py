@@ -49,9 +49,7 @@ class Env:
     self.episode_length = config.episode_length
     self.dt = config.dt
     self.physics = make_physics(self.backend, self.mj_model, config.n_substeps, GRIPPER_QUAT,
-                                native_threads,
-                                sensors_last_substep_only=config.sensors_last_substep_only,
-                                max_envs=max_envs)
+                                native_threads, max_envs=max_envs)
     self.observation_size = {True: 19 if config.drop_box_rotation else 25,
                              False: 10}[config.has_object]
     self._ws_low = jnp.asarray(config.workspace_low, jnp.float32)

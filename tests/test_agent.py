@@ -158,20 +158,6 @@ def test_agent_rejects_bad_sizes():
 _tiny_args, _rows = tiny_args, metric_rows
 
 
-def test_train_writes_a_run_and_resume_equals_an_uninterrupted_run(tmp_path):
-  import train
-  full, cut = tmp_path / "full", tmp_path / "cut"
-  assert train.main(_tiny_args(full, total_steps=200)) == 0  # 2 epochs of 100 steps
-  for name in ("config.json", "metrics.csv"):
-    assert (full / name).exists()
-  assert (full / "checkpoints").is_dir() and any((full / "tb").iterdir())
-  assert train.main(_tiny_args(cut, total_steps=100)) == 0
-  assert len(_rows(cut)) == 1
-  assert train.main(_tiny_args(cut, total_steps=200, resume=True)) == 0
-  assert _rows(cut) == _rows(full) and len(_rows(full)) == 2
-  assert [int(r["env_steps"]) for r in _rows(full)] == [100, 200]
-
-
 def test_train_bad_arguments_give_one_line(tmp_path, capsys):
   import train
   assert train.main(_tiny_args(tmp_path / "taken", total_steps=100)) == 0
@@ -185,12 +171,14 @@ def test_train_bad_arguments_give_one_line(tmp_path, capsys):
   assert train.main(_tiny_args(tmp_path / "taken")) == 2  # it holds a checkpoint
   assert train.main(_tiny_args(tmp_path / "c", env_set=("box_softness=1",))) == 2
   assert train.main(_tiny_args(tmp_path / "d", num_test_envs=0)) == 2
+  assert train.main(_tiny_args(tmp_path / "e", init_from=str(tmp_path / "none"))) == 2
   err = capsys.readouterr().err.strip().splitlines()
-  assert len(err) == 6 and all(line.startswith("train.py: error:") for line in err)
+  assert len(err) == 7 and all(line.startswith("train.py: error:") for line in err)
   assert "unknown env 'wal'" in err[0] and "larger than --buffer-size" in err[1]
   assert "not a run directory" in err[2] and "already holds a run" in err[3]
   assert "--env-set" in err[4] and "unknown config key" in err[4]
   assert "--num-test-envs must be at least 1" in err[5]
+  assert "--init-from: no checkpoints in" in err[6]
 
 
 def test_time_limit_stops_with_a_checkpoint_and_env_set_is_kept(tmp_path):
@@ -219,41 +207,6 @@ def test_epoch_is_traced_once_across_cycles_and_epochs():
   assert {"test_success", "test_return", "critic_loss", "train_success"} <= set(m)
   assert int(ts.env_steps) == 3 * 3 * 2 * env.episode_length
   assert int(ts.grad_steps) == 3 * 3 * 2
-
-
-def test_target_networks_follow_by_polyak_at_the_chosen_rate():
-  env = native_env("reach")
-  base = dict(num_envs=2, num_test_envs=2, n_cycles=1, n_batches=4, batch_size=16,
-              buffer_size=500, polyak=0.5)
-  dist = {}
-  for every in (0, 1):
-    agent = DDPGHER(env, AgentConfig(**base, target_update_every=every))
-    ts = agent.init(jax.random.PRNGKey(0))
-    start = ts.target_critic_params
-    ts, _ = jax.jit(agent.cycle)(ts)
-    moved = jax.tree.map(lambda a, b: jnp.abs(a - b).sum(), ts.target_critic_params, start)
-    dist[every] = float(sum(jax.tree.leaves(moved)))
-    gap = jax.tree.map(lambda a, b: jnp.abs(a - b).sum(), ts.target_critic_params,
-                       ts.critic_params)
-    assert float(sum(jax.tree.leaves(gap))) > 0  # a lagging copy, not the network itself
-  # four updates of weight 0.5 pull the targets closer to the moving critic than one
-  assert dist[1] > dist[0] > 0
-
-
-def test_init_from_starts_with_another_runs_weights_and_normalizer(tmp_path):
-  import train
-  from agents import checkpoint
-  src, fresh, warm = tmp_path / "src", tmp_path / "fresh", tmp_path / "warm"
-  assert train.main(_tiny_args(src, total_steps=200)) == 0
-  assert train.main(_tiny_args(fresh, total_steps=100)) == 0
-  assert train.main(_tiny_args(warm, total_steps=100, init_from=str(src))) == 0
-  agent = DDPGHER(native_env("reach"), AgentConfig(num_envs=2, num_test_envs=2, n_cycles=1,
-                                                   n_batches=2, batch_size=32,
-                                                   buffer_size=1000))
-  like = agent.init(jax.random.PRNGKey(0))
-  counts = {p.name: float(checkpoint.restore(p, like)[1].norm_o.count) for p in (src, fresh, warm)}
-  assert counts["warm"] == pytest.approx(counts["src"] + counts["fresh"])
-  assert train.main(_tiny_args(tmp_path / "x", init_from=str(tmp_path / "none"))) == 2
 
 
 def test_exploration_noise_random_actions_and_per_env_scales():

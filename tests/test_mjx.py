@@ -66,27 +66,6 @@ def test_mjx_and_native_agree_on_one_action_sequence(mjx_fns):
   assert moved > 0.05  # the sequence does push the box along
 
 
-def test_sensors_on_the_last_substep_only_read_the_same(mjx_fns):
-  # the option trades the sensor stage on every substep for a second copy of the MJX step in
-  # the program; the values read after an env step must not change
-  every, reset, step_every = mjx_fns  # the default: sensors on every substep
-  last = mjx_envs.make("wall", backend="mjx", sensors_last_substep_only=True)
-  assert every.physics._model_no_sensors is None  # the option takes effect
-  assert last.physics._model_no_sensors is not None
-  step_last = jax.jit(jax.vmap(last.step))
-  state = reset(jax.random.split(jax.random.PRNGKey(5), N_ENVS))
-  a = jnp.tile(jnp.array([[0.3, 0.0, -0.5, 1.0]]), (N_ENVS, 1))
-  s_last, s_every = state, state
-  for _ in range(3):
-    s_last, s_every = step_last(s_last, a), step_every(s_every, a)
-  assert np.abs(np.asarray(s_last.obs["observation"] - state.obs["observation"])).max() > 1e-3
-  np.testing.assert_allclose(s_every.obs["observation"], s_last.obs["observation"], atol=1e-5)
-  np.testing.assert_allclose(every.physics.sensordata(s_every.data),
-                             last.physics.sensordata(s_last.data), atol=1e-5)
-  for k in ("grasped", "touching", "box_on_table"):
-    np.testing.assert_array_equal(s_every.info[k], s_last.info[k])
-
-
 def test_a_nan_env_is_flagged_and_spares_the_others(mjx_fns):
   """One env of the batch blown up (its qpos NaN): flagged, never a success, its observation
   zeroed; the other env steps exactly as in a batch without the fault."""

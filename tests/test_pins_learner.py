@@ -437,6 +437,13 @@ STEPS_PER_EPOCH = 2 * 50 * 3  # num_envs x T x n_cycles
 GRAD_PER_EPOCH = 3 * 2        # n_cycles x n_batches
 
 
+def test_a_run_writes_its_files(runs):
+  full = runs["full"]
+  for name in ("config.json", "metrics.csv"):
+    assert (full / name).is_file(), name
+  assert any((full / "checkpoints").iterdir()) and any((full / "tb").iterdir())
+
+
 def test_resume_over_several_cycles_continues_the_counters_and_equals_one_run(runs):
   assert len(runs["cut_rows_1"]) == 1
   assert _rows(runs["cut"]) == _rows(runs["full"])

@@ -36,12 +36,10 @@ def resolve_backend(backend: str, max_envs: int = 0, n_devices: int = 1) -> str:
 
 
 def make_physics(backend: str, mj_model, n_substeps: int, mocap_quat, native_threads: int = 0,
-                 *, sensors_last_substep_only: bool, max_envs: int = 0):
+                 *, max_envs: int = 0):
   backend = resolve_backend(backend, max_envs)
   if backend in ("mjx", "warp"):
     from mjx_envs.backends.mjx_backend import MjxPhysics
-    return MjxPhysics(mj_model, n_substeps, mocap_quat,
-                      sensors_last_substep_only=sensors_last_substep_only, backend=backend,
-                      max_envs=max_envs)
+    return MjxPhysics(mj_model, n_substeps, mocap_quat, backend=backend, max_envs=max_envs)
   from mjx_envs.backends.native_backend import NativePhysics
   return NativePhysics(mj_model, n_substeps, mocap_quat, native_threads)

@@ -26,7 +26,7 @@ WARP_ROWS_PER_ENV = 256
 class MjxPhysics:
 
   def __init__(self, mj_model: mujoco.MjModel, n_substeps: int, mocap_quat: np.ndarray,
-               *, sensors_last_substep_only: bool, backend: str = "mjx", max_envs: int = 0):
+               *, backend: str = "mjx", max_envs: int = 0):
     self.name = backend
     self.n_substeps = n_substeps
     self._check_batch = lambda x: x
@@ -36,11 +36,6 @@ class MjxPhysics:
     else:
       self.model = mjx.put_model(mj_model, impl="jax")
       self._data0 = mjx.make_data(self.model, impl="jax")
-    # Sensors are read only after the last substep: the others may skip them (a second,
-    # sensor-less copy of the step in the program).
-    self._model_no_sensors = self.model.replace(opt=self.model.opt.replace(
-        disableflags=self.model.opt.disableflags | mjx.DisableBit.SENSOR)) \
-        if sensors_last_substep_only else None
     self._mocap_quat = jnp.asarray(mocap_quat, jnp.float32)[None]
     self._nv = mj_model.nv
 
@@ -52,11 +47,9 @@ class MjxPhysics:
 
   def step(self, d: mjx.Data, ctrl, mocap_pos) -> mjx.Data:
     d = d.replace(ctrl=ctrl, mocap_pos=mocap_pos[None])
-    if self._model_no_sensors is None:
-      return jax.lax.fori_loop(0, self.n_substeps, lambda _, x: mjx.step(self.model, x), d)
-    d = jax.lax.fori_loop(0, self.n_substeps - 1,
-                          lambda _, x: mjx.step(self._model_no_sensors, x), d)
-    return mjx.step(self.model, d)
+    # sensors on every substep, as mj_step: skipping them on all but the last gained nothing
+    # measurable and doubled the step in the program (BENCHMARKS.md)
+    return jax.lax.fori_loop(0, self.n_substeps, lambda _, x: mjx.step(self.model, x), d)
 
   @staticmethod
   def sensordata(d: mjx.Data):
