@@ -3,6 +3,8 @@
   python bench/update_profile.py --env wall --backend native --batch-size 256 --n-batches 40
   python bench/update_profile.py --env wall --backend mjx --num-envs 2048 --batch-size 8192 \
       --n-batches 200 --buffer-size 10000000 --critic-layer-norm --json
+  XLA_FLAGS=--xla_force_host_platform_device_count=2 python bench/update_profile.py \
+      --env wall --backend native --batch-size 256 --n-batches 64 --critic-layer-norm --devices 2
 
 Each stage is one jitted scan of n_batches steps that does everything the stage before it did
 plus one more phase, so that no phase is timed apart from the work it feeds (XLA would drop or
@@ -36,7 +38,7 @@ import tyro
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 import mjx_envs  # noqa: E402
-from agents import losses, replay  # noqa: E402
+from agents import losses, replay, sharding  # noqa: E402
 from agents.config import AgentConfig  # noqa: E402
 from agents.training import DDPGHER  # noqa: E402
 from mjx_envs.config import parse_overrides  # noqa: E402
@@ -59,6 +61,10 @@ class Args:
   """Print one JSON object instead of a table."""
   env_set: tuple[str, ...] = ()
   """Env config overrides KEY=VALUE, as train.py's --env-set."""
+  devices: int = 1
+  """Data parallelism over this many devices, as train.py's --devices (the replay and each
+  batch split across them, gradients averaged); on a CPU, XLA_FLAGS=
+  --xla_force_host_platform_device_count=N makes N host devices."""
   stages: tuple[str, ...] = STAGES
   """The stages to time (adam among them: the whole gradient step; --stages adam times it
   alone). A phase is the difference to the stage timed before it."""
@@ -103,7 +109,8 @@ def stage_fn(agent: DDPGHER, stage: str):
 
 def filled_state(agent: DDPGHER, ts):
   """The state with its replay filled to capacity with random episodes (gathers then reach
-  the whole buffer, as in a long training run, not a cache-sized corner of it)."""
+  the whole buffer, as in a long training run, not a cache-sized corner of it), placed on the
+  agent's mesh."""
   data = ts.replay.data
   keys = jax.random.split(jax.random.PRNGKey(2), 4)
   fill = jax.jit(lambda: replay.Episodes(
@@ -111,15 +118,16 @@ def filled_state(agent: DDPGHER, ts):
       g=jax.random.normal(keys[2], data.g.shape),
       u=jax.random.uniform(keys[3], data.u.shape, minval=-1, maxval=1)))
   cap = data.g.shape[0]
-  return ts.replace(replay=replay.ReplayState(fill(), jnp.zeros((), jnp.int32),
-                                              jnp.asarray(cap, jnp.int32)))
+  ts = ts.replace(replay=replay.ReplayState(fill(), jnp.zeros((), jnp.int32),
+                                            jnp.asarray(cap, jnp.int32)))
+  return sharding.place_training_state(ts, agent.mesh)
 
 
 def main(args: Args) -> dict:
   env = mjx_envs.make(args.env, backend=args.backend, max_envs=args.agent.num_envs + 1,
                       **parse_overrides(args.env_set))
   try:
-    agent = DDPGHER(env, args.agent)
+    agent = DDPGHER(env, args.agent, sharding.make_mesh(args.devices))
   except ValueError as e:  # sizes that do not fit together: one line, as train.py
     raise SystemExit(f"update_profile: {e}") from None
   ts = filled_state(agent, agent.init(jax.random.PRNGKey(0)))
@@ -138,7 +146,8 @@ def main(args: Args) -> dict:
     before = per_step
   full = next(r for r in rows if r["stage"] == "adam")["ms_per_step"] / 1e3
   result = {
-      "env": args.env, "device": jax.devices()[0].device_kind, "batch_size": b, "n_batches": n,
+      "env": args.env, "device": jax.devices()[0].device_kind, "devices": args.devices,
+      "batch_size": b, "n_batches": n,
       "replay_episodes": agent.capacity, "critic_layer_norm": args.agent.critic_layer_norm,
       "fused_update": args.agent.fused_update, "update_unroll": args.agent.update_unroll,
       "matmul_dtype": args.agent.matmul_dtype, "macs_per_sample": macs,

@@ -41,5 +41,13 @@ for n in (4, 1):
                               str(root / f"eval{n}")]))
   t = tables.read_parquet(root / f"eval{n}" / "episodes.parquet")
   sweeps[n] = {k: [float(x) for x in t[k]] for k in ("return", "target_x", "box_x0")}
-print(json.dumps({"codes": codes, "four": rows("four"), "one": rows("one"), "cut": rows("cut"),
+# the learner's profile over the 4-device mesh (bench/update_profile.py --devices 4)
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "bench"))
+import update_profile  # noqa: E402
+from agents.config import AgentConfig  # noqa: E402
+profile = update_profile.main(update_profile.Args(
+    env="reach", backend="native", seconds=0.05, devices=4, stages=("sample", "adam"),
+    agent=AgentConfig(num_envs=4, num_test_envs=4, n_cycles=1, n_batches=2, batch_size=32,
+                      buffer_size=1000, hidden=(16, 16))))
+print(json.dumps({"profile": profile, "codes": codes, "four": rows("four"), "one": rows("one"), "cut": rows("cut"),
                   "eval4": sweeps[4], "eval1": sweeps[1]}))

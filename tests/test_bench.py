@@ -76,6 +76,9 @@ def test_update_profile_times_each_stage_against_the_matmul_yardstick(capsys):
   assert [r["stage"] for r in only["stages"]] == ["adam"]
   with pytest.raises(SystemExit, match="must include adam"):
     update_profile.main(update_profile.Args(env="reach", agent=TINY_AGENT, stages=("sample",)))
+  assert out["devices"] == 1
+  with pytest.raises(SystemExit, match="--devices 2: this process sees 1 device"):
+    update_profile.main(update_profile.Args(env="reach", agent=TINY_AGENT, devices=2))
 
 
 def test_physics_phases_times_only_what_a_stage_computes():

@@ -44,3 +44,9 @@ def test_an_eval_sweep_sharded_over_four_devices_equals_one(runs):
   for k, v in runs["eval1"].items():
     assert len(v) == 40
     assert v == pytest.approx(runs["eval4"][k], abs=1e-4), k
+
+
+def test_the_update_profile_runs_on_the_four_device_mesh(runs):
+  p = runs["profile"]
+  assert p["devices"] == 4 and p["batch_size"] == 32
+  assert [r["stage"] for r in p["stages"]] == ["sample", "adam"] and p["grad_steps_per_s"] > 0
