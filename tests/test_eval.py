@@ -143,14 +143,22 @@ def test_one_rendered_frame():
   assert frames[0].std() > 5  # a scene, not a blank image
 
 
-def test_eval_of_a_run_uses_its_env_settings_and_reports_the_sweep_time(tmp_path, capsys):
-  import eval as evaluate
+@pytest.fixture(scope="module")
+def push_run(tmp_path_factory):
+  """A one-epoch tiny Push run with a scene setting of its own (n_substeps=8)."""
   import train
-  run = tmp_path / "run"
+  run = tmp_path_factory.mktemp("push") / "run"
   assert train.main(train_args(
       env="push", backend="native", num_envs=2, total_steps=100, n_cycles=1, n_batches=2,
       batch_size=32, buffer_size=1000, num_test_envs=2, out=str(run),
       env_set=("n_substeps=8",))) == 0
+  return run
+
+
+def test_eval_of_a_run_uses_its_env_settings_and_reports_the_sweep_time(push_run, tmp_path,
+                                                                         capsys):
+  import eval as evaluate
+  run = push_run
   env, _, _, epoch = evaluate.load_run(run, "native")
   assert env.config.n_substeps == 8 and epoch == 1
   assert evaluate.main([str(run), "--episodes", "6", "--record-steps", "2", "--chunk", "4",
@@ -184,26 +192,23 @@ def test_panel_picks_index_the_records_and_skip_faulty_episodes():
                    (4, "grab, miss (ep 4)"), (2, "punch, miss (ep 2)")]
 
 
-def test_render_kinds_writes_one_gif_per_kind_named_by_it(tmp_path):
+def test_render_kinds_writes_one_gif_per_kind_named_by_it(push_run, tmp_path):
   ok, why = _gl_available()
   if not ok:
     pytest.skip(f"no offscreen GL here: {why}")
   import eval as evaluate
-  import train
-  run = tmp_path / "run"
-  assert train.main(train_args(
-      env="push", backend="native", num_envs=2, total_steps=100, n_cycles=1, n_batches=2,
-      batch_size=32, buffer_size=1000, num_test_envs=2, out=str(run))) == 0
-  assert evaluate.main([str(run), "--episodes", "8", "--record-steps", "8", "--chunk", "8",
-                        "--backend", "native", "--render", "3", "--render-kinds"]) == 0
-  table = tables.read_parquet(run / "eval" / "episodes.parquet")
+  out = tmp_path / "sweep"
+  assert evaluate.main([str(push_run), "--episodes", "8", "--record-steps", "8", "--chunk", "8",
+                        "--backend", "native", "--render", "3", "--render-kinds",
+                        "--out", str(out)]) == 0
+  table = tables.read_parquet(out / "episodes.parquet")
   want = []
   for ok in (True, False):  # the panel's order: successes first, then by strategy
     for name in ("grab", "punch", "push", "none"):
       idx = np.flatnonzero((table["strategy"] == name) & (table["success"].astype(bool) == ok))
       if idx.size:
         want.append(f"episode_{idx[0]:03d}_{name}_{'success' if ok else 'miss'}.gif")  # no barrier
-  got = sorted(p.name for p in (run / "eval" / "videos").iterdir())
+  got = sorted(p.name for p in (out / "videos").iterdir())
   assert got == sorted(want[:3]) and got
 
 
