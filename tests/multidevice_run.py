@@ -1,5 +1,6 @@
 """Run by tests/test_multidevice.py in a process that simulates 4 CPU devices: tiny training
-runs on 4 and on 1 device, and a 4-device checkpoint resumed on 1. Prints JSON."""
+runs on 4 and on 1 device, a 4-device checkpoint resumed on 1, eval sweeps on 4 and 1, and
+the learner's profile (bench/update_profile.py) on the 4-device mesh. Prints JSON."""
 
 import csv
 import json
@@ -8,10 +9,13 @@ from pathlib import Path
 
 import jax
 
-import eval as evaluate
-import train
-from evaluation import tables
-from tiny_runs import train_args
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "bench"))
+import eval as evaluate  # noqa: E402
+import train  # noqa: E402
+import update_profile  # noqa: E402
+from agents.config import AgentConfig  # noqa: E402
+from evaluation import tables  # noqa: E402
+from tiny_runs import train_args  # noqa: E402
 
 assert jax.device_count() == 4, jax.devices()
 root = Path(sys.argv[1])
@@ -41,13 +45,9 @@ for n in (4, 1):
                               str(root / f"eval{n}")]))
   t = tables.read_parquet(root / f"eval{n}" / "episodes.parquet")
   sweeps[n] = {k: [float(x) for x in t[k]] for k in ("return", "target_x", "box_x0")}
-# the learner's profile over the 4-device mesh (bench/update_profile.py --devices 4)
-sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "bench"))
-import update_profile  # noqa: E402
-from agents.config import AgentConfig  # noqa: E402
 profile = update_profile.main(update_profile.Args(
     env="reach", backend="native", seconds=0.05, devices=4, stages=("sample", "adam"),
     agent=AgentConfig(num_envs=4, num_test_envs=4, n_cycles=1, n_batches=2, batch_size=32,
                       buffer_size=1000, hidden=(16, 16))))
-print(json.dumps({"profile": profile, "codes": codes, "four": rows("four"), "one": rows("one"), "cut": rows("cut"),
-                  "eval4": sweeps[4], "eval1": sweeps[1]}))
+print(json.dumps({"codes": codes, "four": rows("four"), "one": rows("one"), "cut": rows("cut"),
+                  "eval4": sweeps[4], "eval1": sweeps[1], "profile": profile}))
