@@ -99,7 +99,8 @@ class TaskConfig:
   table_friction: float | None = None
   """Sliding friction of the box on the table, if it differs (Fetch Slide: 0.1)."""
   finger_friction: tuple[float, float, float] = (1.0, 0.05, 0.01)
-  """Friction (slide, torsion, roll) of the finger-box pairs, as in Fetch."""
+  """Friction (slide, torsion, roll) of the finger-box pairs, as Fetch's finger geoms; the slide
+  acts in both tangent directions."""
   box_mass: float = 2.0
   """Mass of the box (kg)."""
 

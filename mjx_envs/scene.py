@@ -73,7 +73,10 @@ def _apply_config(m: mujoco.MjModel, cfg: TaskConfig) -> None:
     m.pair_solref[i] = cfg.box_solref
     m.pair_solimp[i] = cfg.box_solimp
     if name in ("box_l_finger", "box_r_finger"):
-      m.pair_friction[i, :3] = cfg.finger_friction
+      # a pair's friction is (tangent1, tangent2, torsion, roll1, roll2): a geom's
+      # (slide, torsion, roll) expands to (slide, slide, torsion, roll, roll)
+      slide, torsion, roll = cfg.finger_friction
+      m.pair_friction[i] = (slide, slide, torsion, roll, roll)
       if cfg.finger_solref is not None:
         m.pair_solref[i] = cfg.finger_solref
     else:

@@ -10,7 +10,7 @@ import mjx_envs
 from mjx_envs import readout, sampling
 from mjx_envs.scene import BOX_HALF, GRIPPER_QUAT, TABLE_TOP_Z
 from mjx_envs.scripted import (box_positions, grip_positions, native_env, reset_with_box,
-                               run_script)
+                               run_script, run_script_fingers)
 
 N_ENVS = 3
 
@@ -178,9 +178,10 @@ def test_gripper_cannot_cross_its_workspace_bound():
 
 
 def _punch(env):
-  """Gripper above the box, pressed down into it and the table, then lifted away fast."""
+  """Gripper above the box, pressed down into it (2 cm before its centre) and the table, then
+  lifted away fast."""
   state = reset_with_box(env, jax.random.PRNGKey(0), (0.10, 0.0))
-  targets = [(0.10, 0.0, 0.50)] * 4 + [(0.10, 0.0, 0.40)] * 4 + [(0.10, 0.0, 0.70)] * 12
+  targets = [(0.08, 0.0, 0.50)] * 4 + [(0.08, 0.0, 0.40)] * 4 + [(0.08, 0.0, 0.70)] * 12
   states = run_script(env, state, targets, finger=-1.0)
   return states, box_positions(states)
 
@@ -189,13 +190,13 @@ def test_punch_launches_the_soft_box_and_not_a_stiff_one():
   soft = native_env("wall")
   states, boxes = _punch(soft)
   rest = soft.scene.box_rest_z
-  pressed = np.argmin(boxes[:, 2])
+  pressed = np.argmin(boxes[:10, 2])  # within the press (the launched box may leave the table)
   assert boxes[pressed, 2] < rest - 0.01  # pressed into the table
   assert boxes[pressed:, 2].max() > rest + 0.03  # launched after release
   assert any(bool(s.info["box_airborne"]) for s in states[pressed:])
   stiff = native_env("wall", box_solref=(0.02, 1.0), box_solimp=(0.9, 0.95, 0.001, 0.5, 2.0))
   _, stiff_boxes = _punch(stiff)
-  assert stiff_boxes[:, 2].max() < stiff.scene.box_rest_z + 0.005
+  assert stiff_boxes[:, 2].max() < stiff.scene.box_rest_z + 0.015  # tilted by the press, no launch
 
 
 def test_softness_is_in_the_scene():
@@ -211,6 +212,34 @@ def test_softness_is_in_the_scene():
   other = native_env("wall", box_solref=(0.05, 0.5))
   i = other.mj_model.pair("box_table").id
   assert tuple(other.mj_model.pair_solref[i]) == pytest.approx((0.05, 0.5))
+
+
+def test_finger_friction_acts_in_both_tangent_directions():
+  for name in ("wall", "ditch", "slide", "pick_and_place"):
+    env = native_env(name)
+    m = env.mj_model
+    slide, torsion, roll = env.config.finger_friction
+    for pair in ("box_l_finger", "box_r_finger"):
+      np.testing.assert_allclose(m.pair_friction[m.pair(pair).id],
+                                 (slide, slide, torsion, roll, roll), rtol=1e-6)
+
+
+def test_grasped_box_stays_between_the_fingers_on_full_speed_carries():
+  """Grasp, lift 3 cm, carry at the full 5 cm per step along -x, then +y: the held box may
+  not slide along the fingers (it slid 3.7 cm along x when one tangent had friction 0.05)."""
+  env = native_env("pick_and_place")
+  bx, by, z = 0.10, -0.10, env.scene.box_rest_z
+  state = reset_with_box(env, jax.random.PRNGKey(1), (bx, by))
+  grasp = ([((bx, by, z + 0.05), 1.0)] * 8 + [((bx, by, z), 1.0)] * 4
+           + [((bx, by, z), -1.0)] * 3)
+  carry = ([((bx, by, z + 0.03), -1.0)] * 2 + [((bx - 0.25, by, z + 0.03), -1.0)] * 8
+           + [((bx - 0.25, by + 0.25, z + 0.03), -1.0)] * 8)
+  states = run_script_fingers(env, state, grasp + carry)
+  held = states[len(grasp):]
+  offset = box_positions(held) - grip_positions(held)
+  assert np.abs(offset).max() < 0.01
+  assert all(bool(s.info["grasped"]) for s in held)
+  assert box_positions(held)[-1] == pytest.approx((bx - 0.25, by + 0.25, z + 0.03), abs=0.01)
 
 
 def test_resting_box_stays_put():

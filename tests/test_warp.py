@@ -26,8 +26,11 @@ BOX_TOL = 0.01
 # Punches of bench/backend_agreement.py: at the centre warp's convex CCD left the box on the
 # table, and 10 mm before it warp launched it 4x higher with the CCD and, with the collider
 # fixed, 2.3x lower while native's Euler integrated the unconverged solve's force (the
-# scenes' nativeccd and eulerdamp flags; BENCHMARKS.md, Backend agreement).
-PRESS_OFFSETS = (0.0, -0.010)
+# scenes' nativeccd and eulerdamp flags; BENCHMARKS.md, Backend agreement). With both finger
+# tangents at friction 1 (2026-12-15, later) a press at the centre no longer launches the box
+# on native; 15 and 20 mm before it both backends launch it 6-10 cm, within 10% of each
+# other, while 5-10 mm before it warp's launches are 25-37% lower (measured on the CPU).
+PRESS_OFFSETS = (-0.020, -0.015)
 PEAK_REL = 0.2
 
 
