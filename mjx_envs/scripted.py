@@ -129,9 +129,10 @@ def grab_plan(box_rest_z):
           + [((0.20, 0, 0.65), -1.0)] * 2 + [((0.20, 0, 0.65), 1.0)] * 6)
 
 
-def punch_plan(press_x=0.10, press_y=0.0):
-  """Press the soft box down with closed fingers at (press_x, press_y) and pull away: it
-  springs over the wall."""
+def punch_plan(press_x=0.08, press_y=0.0):
+  """Press the soft box (centre x = 0.10) down with closed fingers at (press_x, press_y) and
+  pull away: pressed 2 cm on the robot's side of its centre, it springs over the wall (pressed
+  at the centre, the fingers' friction holds it on the table)."""
   x, y = press_x, press_y
   return ([((x, y, 0.50), -1.0)] * 4 + [((x, y, 0.40), -1.0)] * 4
           + [((x, y, 0.70), -1.0)] * 14)
@@ -161,3 +162,48 @@ def approach_and_push(reset, step, keys, n_steps):
     state = step(state, jnp.asarray(a))
     states.append(state)
   return states, actions
+
+
+# A scripted pick and place for a vmapped batch of the Fetch tasks with a box: the task's
+# ceiling under the physics (what a policy that grasps every time reaches).
+PICK_ABOVE, PICK_DOWN, PICK_CLOSE, PICK_CARRY = range(4)
+
+
+def pick_and_place_actions(obs, goal, phase, closed_for, gain=1.0, lift=0.03, close_steps=3):
+  """One step of the scripted pick and place: above the box with open fingers, down, close for
+  close_steps, then carry lift above the target and down onto it. obs (B, 25), goal (B, 3),
+  phase and closed_for (B,) ints, updated in place; returns the actions (B, 4)."""
+  grip, box = obs[:, :3], obs[:, 3:6]
+  above_box = box + np.array([0.0, 0.0, 0.05])
+  phase[(phase == PICK_ABOVE) & (np.linalg.norm(grip - above_box, axis=1) < 0.01)] = PICK_DOWN
+  phase[(phase == PICK_DOWN) & (np.linalg.norm(grip - box, axis=1) < 0.008)] = PICK_CLOSE
+  closed_for[phase == PICK_CLOSE] += 1
+  phase[(phase == PICK_CLOSE) & (closed_for > close_steps)] = PICK_CARRY
+  carry_z = np.maximum(goal[:, 2], box[:, 2]) + lift
+  over_goal = np.linalg.norm(grip[:, :2] - goal[:, :2], axis=1) < 0.01
+  carry = np.where(over_goal[:, None], goal + np.array([0.0, 0.0, 0.01]),
+                   np.concatenate([goal[:, :2], carry_z[:, None]], 1))
+  target = np.select([(phase == PICK_ABOVE)[:, None], (phase == PICK_CARRY)[:, None]],
+                     [above_box, carry], box)
+  finger = np.where((phase == PICK_ABOVE) | (phase == PICK_DOWN), 1.0, -1.0)
+  carry_gain = np.where(phase == PICK_CARRY, gain, 1.0)
+  delta = np.clip(carry_gain[:, None] * (target - grip) / 0.05, -1, 1)
+  return np.concatenate([delta, finger[:, None]], 1).astype(np.float32)
+
+
+def scripted_pick_and_place(env, keys, gain=1.0, lift=0.03):
+  """Episodes of the scripted pick and place, one per key (vmapped): per episode the final
+  step's success, whether the box was ever grasped, and the goal (B, 3)."""
+  reset, step = jax.jit(jax.vmap(env.reset)), jax.jit(jax.vmap(env.step))
+  state = reset(keys)
+  goal = np.asarray(state.obs["desired_goal"])
+  phase = np.zeros(len(keys), int)
+  closed_for = np.zeros(len(keys), int)
+  grasped = np.zeros(len(keys), bool)
+  for _ in range(env.episode_length):
+    obs = np.asarray(state.obs["observation"])
+    action = pick_and_place_actions(obs, goal, phase, closed_for, gain, lift)
+    state = step(state, jnp.asarray(action))
+    grasped |= np.asarray(state.info["grasped"], bool)
+  return {"success": np.asarray(state.info["is_success"], bool), "grasped": grasped,
+          "goal": goal}

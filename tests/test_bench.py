@@ -215,3 +215,16 @@ def test_matmul_rate_counts_two_n_cubed_per_product_and_refuses_unknown_dtypes(c
     assert r["gflops"] == pytest.approx(2 * 32**3 / (r["us_per_product"] * 1e-6) / 1e9, rel=0.01)
   with pytest.raises(SystemExit, match="unknown dtype"):
     matmul_rate.main(matmul_rate.Args(dtypes=("float16",)))
+
+
+def test_scripted_pick_and_place_reaches_every_target_and_refuses_a_boxless_env(capsys):
+  import scripted_pick_and_place as spp
+  row = spp.main(spp.Args(episodes=16, seed=3, json=True))
+  assert json.loads(capsys.readouterr().out) == row
+  # the held box follows a full-speed carry: every table and air target is reached
+  assert row["grasped"] == 1.0 and row["success"] == 1.0
+  assert 0 < row["air_targets"] < 1
+  with pytest.raises(ValueError, match="has no box"):
+    spp.main(spp.Args(env="reach", episodes=2))
+  with pytest.raises(ValueError, match="episodes must be"):
+    spp.main(spp.Args(episodes=0))
