@@ -376,7 +376,10 @@ def train(args: TrainArgs, learning: Learning, stop: StopRequest) -> int:
     t_start = time.perf_counter()
     epoch = learning.start_epoch
     last_saved = epoch or None
-    while epoch < n_epochs and not stop.asked:
+    # the time limit is not a Ctrl-C: a scheduler's signal during the final save must not
+    # count as the second one that aborts it
+    time_up = False
+    while epoch < n_epochs and not stop.asked and not time_up:
       t0 = time.perf_counter()
       ts, m = run_interruptible(epoch_fn, ts)
       m = {k: float(v) for k, v in m.items()}
@@ -392,11 +395,12 @@ def train(args: TrainArgs, learning: Learning, stop: StopRequest) -> int:
         last_saved = epoch
       if args.time_limit_s and time.perf_counter() - t_start >= args.time_limit_s:
         print(f"time limit of {args.time_limit_s:.0f} s reached", file=sys.stderr)
-        stop.asked = True
-    if stop.asked and epoch > learning.start_epoch and last_saved != epoch:
+        time_up = True
+    stopped = stop.asked or time_up
+    if stopped and epoch > learning.start_epoch and last_saved != epoch:
       checkpoint.save(mgr, epoch, ts)
       print(f"checkpointed epoch {epoch} in {run_dir}; continue with --resume", file=sys.stderr)
-    elif stop.asked and epoch == learning.start_epoch:
+    elif stopped and epoch == learning.start_epoch:
       print("interrupted before the first epoch ended: nothing new to checkpoint",
             file=sys.stderr)
     peak = (jax.devices()[0].memory_stats() or {}).get("peak_bytes_in_use")

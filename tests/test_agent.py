@@ -195,6 +195,31 @@ def test_time_limit_stops_with_a_checkpoint_and_env_set_is_kept(tmp_path):
   assert saved["env_set"] == ["n_substeps=8", "integrator=implicitfast"]
 
 
+def test_a_signal_during_the_time_limits_checkpoint_does_not_abort_it(tmp_path, monkeypatch):
+  """A batch scheduler's SIGINT arriving while the checkpoint of a reached time limit is
+  written: the first stop request, so the checkpoint is finished, not aborted."""
+  import os
+  import signal
+  import train
+  from agents import checkpoint
+  save = checkpoint.save
+
+  def save_after_a_signal(mgr, epoch, ts):
+    os.kill(os.getpid(), signal.SIGINT)  # handled by train's stop request before the save
+    save(mgr, epoch, ts)
+
+  def no_exit(code):
+    raise AssertionError(f"the run aborted (exit {code}) during its last checkpoint")
+
+  monkeypatch.setattr(checkpoint, "save", save_after_a_signal)
+  monkeypatch.setattr(os, "_exit", no_exit)
+  run = tmp_path / "signalled"
+  # no periodic checkpoint: the time limit's is the run's only one
+  assert train.main(_tiny_args(run, total_steps=5000, time_limit_s=1e-6,
+                               checkpoint_every=1000)) == 0
+  assert checkpoint.latest_epoch(run) == 1
+
+
 def test_epoch_is_traced_once_across_cycles_and_epochs():
   env = native_env("reach")
   agent = DDPGHER(env, AgentConfig(num_envs=2, num_test_envs=2, n_cycles=3, n_batches=2,
