@@ -164,8 +164,7 @@ def test_a_damaged_checkpoint_is_named_and_the_previous_one_is_used(two_epoch_ru
                                                                       capsys):
   import eval as evaluate
   run = _copy(two_epoch_run, tmp_path, "damaged")
-  target = _largest_file(run / "checkpoints" / "2")  # of the replay, in the whole state
-  assert target.relative_to(run / "checkpoints" / "2").parts[0] == checkpoint.STATE_ITEM
+  target = _largest_file(run / "checkpoints" / "2" / checkpoint.STATE_ITEM)  # the whole state's
   data = bytearray(target.read_bytes())
   data[: min(4096, len(data))] = bytes(min(4096, len(data)))  # overwritten, size unchanged
   target.write_bytes(bytes(data))
