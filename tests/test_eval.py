@@ -233,11 +233,11 @@ def test_gl_is_asked_for_only_with_render():
   assert lines[1].startswith("error: --render needs offscreen GL") and "no-such-gl" in lines[1]
 
 
-# each committed policy with a success rate well under its measured one (RESULTS.md: Wall
-# 0.69, Ditch 0.31, Wall-TargetNear 0.39 over 20,000 native episodes; 128 episodes put the
-# thresholds 4-5 standard errors below); a fresh policy succeeded in 0 (Wall, Ditch) and
-# 0.002 (Wall-TargetNear) of 512 such episodes, two inits each
-PRETRAINED = {"wall": 0.3, "ditch": 0.12, "wall_target_near": 0.15}
+# each committed policy with a success rate well under its measured one (RESULTS.md, "The
+# finger friction": Wall 0.58, Ditch 0.33, Wall-TargetNear 0.44 over 20,000 native episodes;
+# 128 episodes put the thresholds 4-5 standard errors below); a fresh policy succeeded in 0
+# (Wall, Ditch) and 0.002 (Wall-TargetNear) of 512 such episodes, two inits each
+PRETRAINED = {"wall": 0.35, "ditch": 0.15, "wall_target_near": 0.22}
 
 
 @pytest.mark.parametrize("name", sorted(PRETRAINED))
