@@ -26,7 +26,8 @@ from mjx_envs.scripted import scripted_pick_and_place  # noqa: E402
 @dataclasses.dataclass
 class Args:
   env: str = "pick_and_place"
-  """A Fetch task with a box (pick_and_place, push with its fingers held closed, ...)."""
+  """A task with a box and fingers that open (pick_and_place; push and slide hold them closed,
+  so their boxes are never grasped)."""
   episodes: int = 256
   """Episodes, one vmapped batch on the native backend."""
   gain: float = 1.0
