@@ -132,7 +132,7 @@ def grab_plan(box_rest_z):
 def punch_plan(press_x=0.08, press_y=0.0):
   """Press the soft box (centre x = 0.10) down with closed fingers at (press_x, press_y) and
   pull away: pressed 2 cm on the robot's side of its centre, it springs over the wall (pressed
-  at the centre, the fingers' friction holds it on the table)."""
+  at its centre, it stays on the table)."""
   x, y = press_x, press_y
   return ([((x, y, 0.50), -1.0)] * 4 + [((x, y, 0.40), -1.0)] * 4
           + [((x, y, 0.70), -1.0)] * 14)
