@@ -187,8 +187,7 @@ def pick_and_place_actions(obs, goal, phase, closed_for, gain=1.0, lift=0.03, cl
                      [above_box, carry], box)
   finger = np.where((phase == PICK_ABOVE) | (phase == PICK_DOWN), 1.0, -1.0)
   carry_gain = np.where(phase == PICK_CARRY, gain, 1.0)
-  delta = np.clip(carry_gain[:, None] * (target - grip) / 0.05, -1, 1)
-  return np.concatenate([delta, finger[:, None]], 1).astype(np.float32)
+  return goto_action(grip, target, finger, gain=carry_gain[:, None])
 
 
 def scripted_pick_and_place(env, keys, gain=1.0, lift=0.03):

@@ -9,8 +9,8 @@ import pytest
 import mjx_envs
 from mjx_envs import readout, sampling
 from mjx_envs.scene import BOX_HALF, GRIPPER_QUAT, TABLE_TOP_Z
-from mjx_envs.scripted import (box_positions, grip_positions, native_env, reset_with_box,
-                               run_script, run_script_fingers)
+from mjx_envs.scripted import (box_positions, grip_positions, native_env, punch_plan,
+                               reset_with_box, run_script, run_script_fingers)
 
 N_ENVS = 3
 
@@ -181,8 +181,7 @@ def _punch(env):
   """Gripper above the box, pressed down into it (2 cm before its centre) and the table, then
   lifted away fast."""
   state = reset_with_box(env, jax.random.PRNGKey(0), (0.10, 0.0))
-  targets = [(0.08, 0.0, 0.50)] * 4 + [(0.08, 0.0, 0.40)] * 4 + [(0.08, 0.0, 0.70)] * 12
-  states = run_script(env, state, targets, finger=-1.0)
+  states = run_script_fingers(env, state, punch_plan()[:20])
   return states, box_positions(states)
 
 
