@@ -68,4 +68,7 @@ def main(args: Args) -> dict:
 
 
 if __name__ == "__main__":
-  main(tyro.cli(Args))
+  try:
+    main(tyro.cli(Args))
+  except ValueError as e:  # bad input (unknown env or key, no box, no episodes): one line
+    sys.exit(f"scripted_pick_and_place.py: error: {e}")

@@ -228,3 +228,11 @@ def test_scripted_pick_and_place_reaches_every_target_and_refuses_a_boxless_env(
     spp.main(spp.Args(env="reach", episodes=2))
   with pytest.raises(ValueError, match="episodes must be"):
     spp.main(spp.Args(episodes=0))
+  # from the command line, bad input is one line and exit status 1
+  import subprocess
+  import sys
+  done = subprocess.run([sys.executable, spp.__file__, "--env", "reach"], capture_output=True,
+                        text=True)
+  assert done.returncode == 1
+  assert done.stderr.strip().splitlines() == [
+      "scripted_pick_and_place.py: error: env 'reach' has no box to pick"]
