@@ -3,7 +3,8 @@
   python bench/backend_agreement.py --backends native mjx warp --env wall ditch
 
 Per scene and backend, one vmapped batch runs the scripted grab and push, the press-and-release
-punch at the box centre and 5, 10, 15 mm before it, and 64 punches pressed over the box top
+punch at the box centre (on native a push since the finger friction fix: RESULTS.md) and 10,
+15, 20 mm before it, and 64 punches pressed over the box top
 (an 8 x 8 grid within +-15 mm of its centre in x and y). Per scripted episode it prints the label
 of mjx_envs/behaviour.py, the box's peak height above its rest and where it ends in x; for
 the 64 presses, the share that crossed the barrier's far side and the mean peak height. Each
@@ -30,7 +31,7 @@ from mjx_envs import behaviour, scripted  # noqa: E402
 from mjx_envs.config import parse_overrides  # noqa: E402
 
 BOX_XY = (0.10, 0.0)
-PRESS_OFFSETS = (0.0, -0.005, -0.010, -0.015)
+PRESS_OFFSETS = (0.0, -0.010, -0.015, -0.020)  # the last one is punch_plan's default press
 GRID = np.linspace(-0.015, 0.015, 8)  # press offsets of the distribution, per axis
 PEAK_REL = 0.2   # peak heights agree within 20% of native's
 SHARE_ABS = 0.1  # crossed shares agree within 0.1
