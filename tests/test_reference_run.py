@@ -1,12 +1,21 @@
 """A seeded tiny Push run gives exactly the metrics recorded in tests/data (made with the code
 before the structural refactor that introduced agents/policy.py). Any change to what training
-computes shows here; a deliberate one regenerates the file (the command is below)."""
+computes shows here; a deliberate one regenerates the files (the command is below).
+
+XLA:CPU compiles for the machine's vector instructions, so the losses' last bits depend on
+them (the episodes do not): one reference per kind of CPU the suite runs on, and the run must
+match one of them bit for bit."""
 
 import csv
 from pathlib import Path
 from tiny_runs import train_args
 
-REFERENCE = Path(__file__).parent / "data" / "reference_push_metrics.csv"
+DATA = Path(__file__).parent / "data"
+REFERENCES = {  # file: the CPUs it was made on
+    "reference_push_metrics.csv": "2026-12-14, the 2-core CPU of that day (CI passes with it)",
+    "reference_push_metrics_avx2.csv": "2026-12-22, 2-core AMD EPYC with AVX2 and no AVX-512",
+}
+REFERENCE = DATA / "reference_push_metrics.csv"  # its columns are the ones compared
 # python train.py --env push --backend native --num-envs 2 --num-test-envs 2 --n-cycles 2
 #   --n-batches 3 --batch-size 32 --buffer-size 1000 --total-steps 400 --seed 7
 #   --no-critic-layer-norm --out RUN
@@ -19,8 +28,13 @@ def test_a_seeded_tiny_run_reproduces_the_reference_metrics(tmp_path):
   assert train.main(train_args(**ARGS, out=str(tmp_path / "run"))) == 0
   with (tmp_path / "run" / "metrics.csv").open() as f:
     got = list(csv.DictReader(f))
-  with REFERENCE.open() as f:
-    want = list(csv.DictReader(f))
-  assert len(got) == len(want) == 2
-  for g, w in zip(got, want):
-    assert {k: g[k] for k in w} == w  # bit for bit: the CSV holds each float's repr
+  references = {}
+  for name in REFERENCES:
+    with (DATA / name).open() as f:
+      references[name] = list(csv.DictReader(f))
+  columns = list(references[REFERENCE.name][0])
+  assert len(got) == 2 and all(len(rows) == 2 for rows in references.values())
+  # bit for bit: the CSV holds each float's repr
+  run = [{k: g[k] for k in columns} for g in got]
+  matched = [name for name, rows in references.items() if run == rows]
+  assert matched, f"the run matches none of {list(REFERENCES)}: {run}"

@@ -34,6 +34,21 @@ PRESS_OFFSETS = (-0.020, -0.015)
 PEAK_REL = 0.2
 
 
+def test_warp_needs_mujoco_and_mjx_of_one_release(monkeypatch):
+  import importlib.metadata
+  import mujoco
+  from mjx_envs.backends.mjx_backend import release_mismatch
+  assert release_mismatch("4.1.0", "4.1.0") is None
+  assert release_mismatch("4.1.2", "4.1.0") is None
+  assert "mujoco 4.2.0 and mujoco-mjx 4.1.0" in release_mismatch("4.2.0", "4.1.0")
+  # the installed pair (pyproject pins both to one release)
+  assert release_mismatch(mujoco.__version__, importlib.metadata.version("mujoco-mjx")) is None
+  # a mismatched pair ends in that message, not in an AttributeError inside put_model
+  monkeypatch.setattr(mujoco, "__version__", "9.9.0")
+  with pytest.raises(ValueError, match="one release, found mujoco 9.9.0"):
+    mjx_envs.make("wall", backend="warp", max_envs=N_ENVS)
+
+
 @pytest.fixture(scope="module")
 def warp_env():
   env = mjx_envs.make("wall", backend="warp", max_envs=N_ENVS)

@@ -80,6 +80,18 @@ class MjxPhysics:
     jax.block_until_ready(run(self._data0.qpos).qpos)
 
 
+def release_mismatch(mujoco_version: str, mjx_version: str) -> str | None:
+  """Why this MuJoCo and MJX cannot run the warp backend, or None: MJX's bundled MuJoCo Warp
+  reads the model fields of its own MuJoCo release (mjx 4.1 beside mujoco 4.2 fails inside
+  put_model on a renamed field), so the two must share a major.minor release."""
+  release = lambda v: tuple(v.split(".")[:2])
+  if release(mujoco_version) == release(mjx_version):
+    return None
+  return (f"the warp backend needs mujoco and mujoco-mjx of one release, found mujoco "
+          f"{mujoco_version} and mujoco-mjx {mjx_version}: pip install "
+          f"\"mujoco=={mjx_version}\" (or reinstall with pip install -e .)")
+
+
 def _warp_model_and_data(mj_model: mujoco.MjModel, max_envs: int):
   if max_envs < 1:
     raise ValueError("the warp backend needs max_envs (the most envs stepped in one vmapped "
@@ -88,6 +100,10 @@ def _warp_model_and_data(mj_model: mujoco.MjModel, max_envs: int):
     import warp
   except ImportError:
     raise ValueError("the warp backend needs warp-lang: pip install -e \".[warp]\"") from None
+  import importlib.metadata
+  mismatch = release_mismatch(mujoco.__version__, importlib.metadata.version("mujoco-mjx"))
+  if mismatch:
+    raise ValueError(mismatch)
   from mujoco.mjx.third_party.mujoco_warp import OverflowType
   warp.config.quiet = True  # no start-up banner or kernel-load lines on stdout (JSON output)
   warp.config.log_level = warp.LOG_WARNING
