@@ -12,7 +12,7 @@ from tiny_runs import train_args
 
 DATA = Path(__file__).parent / "data"
 REFERENCES = {  # file: the CPUs it was made on
-    "reference_push_metrics.csv": "2026-12-14, the 2-core CPU of that day (CI passes with it)",
+    "reference_push_metrics.csv": "2026-12-14, the 2-core CPU of that day",
     "reference_push_metrics_avx2.csv": "2026-12-22, 2-core AMD EPYC with AVX2 and no AVX-512",
 }
 REFERENCE = DATA / "reference_push_metrics.csv"  # its columns are the ones compared
