@@ -4,9 +4,9 @@
 
 Per scene and backend, one vmapped batch runs the scripted grab and push, the press-and-release
 punch at the box centre (on native a push since the finger friction fix: RESULTS.md) and 10,
-15, 20 mm before it, and 64 punches pressed over the box top
-(an 8 x 8 grid within +-15 mm of its centre in x and y). Per scripted episode it prints the label
-of mjx_envs/behaviour.py, the box's peak height above its rest and where it ends in x; for
+15, 20 mm before it, and 64 punches pressed over the box top (an 8 x 8 grid within +-15 mm of
+its centre in x and y). Per scripted episode it prints the label of mjx_envs/behaviour.py,
+the box's peak height above its rest and where it ends in x; for
 the 64 presses, the share that crossed the barrier's far side and the mean peak height. Each
 row of another backend is checked against native's: the same label and a peak within
 PEAK_REL; for the presses, the crossed share within SHARE_ABS and the mean peak within

@@ -15,7 +15,6 @@ REFERENCES = {  # file: the CPUs it was made on
     "reference_push_metrics.csv": "2026-12-14, the 2-core CPU of that day",
     "reference_push_metrics_avx2.csv": "2026-12-22, 2-core AMD EPYC with AVX2 and no AVX-512",
 }
-REFERENCE = DATA / "reference_push_metrics.csv"  # its columns are the ones compared
 # python train.py --env push --backend native --num-envs 2 --num-test-envs 2 --n-cycles 2
 #   --n-batches 3 --batch-size 32 --buffer-size 1000 --total-steps 400 --seed 7
 #   --no-critic-layer-norm --out RUN
@@ -32,7 +31,7 @@ def test_a_seeded_tiny_run_reproduces_the_reference_metrics(tmp_path):
   for name in REFERENCES:
     with (DATA / name).open() as f:
       references[name] = list(csv.DictReader(f))
-  columns = list(references[REFERENCE.name][0])
+  columns = list(next(iter(references.values()))[0])  # the references' columns are compared
   assert len(got) == 2 and all(len(rows) == 2 for rows in references.values())
   # bit for bit: the CSV holds each float's repr
   run = [{k: g[k] for k in columns} for g in got]
