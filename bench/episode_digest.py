@@ -36,12 +36,16 @@ class Args:
 
 
 def by_x_rows(table: dict, bins: int) -> list[dict]:
-  """Per bin of target x over the clean episodes: count, success rate, and per strategy its
-  share of the bin's episodes and of its successes."""
+  """Per bin of target x over the clean episodes: count, success rate (at the last step), the
+  share that reached the target at some step (a gap to the success rate is boxes that left
+  it again), the share whose box crossed the barrier, and per strategy its share of the
+  bin's episodes and of its successes."""
   clean = ~np.asarray(table["physics_fault"], bool)
   x = np.asarray(table["target_x"], np.float64)[clean]
   success = np.asarray(table["success"], bool)[clean]
   strategy = np.asarray(table["strategy"])[clean]
+  reached = np.asarray(table["first_success_step"], np.int64)[clean] >= 0
+  crossed = np.asarray(table["crossed_barrier"], bool)[clean]
   if not len(x):
     raise SystemExit("episode_digest: no episode without a physics fault")
   edges = np.linspace(x.min(), x.max(), bins + 1)
@@ -51,7 +55,9 @@ def by_x_rows(table: dict, bins: int) -> list[dict]:
     m = which == b
     n, wins = int(m.sum()), int((m & success).sum())
     row = {"x_low": round(edges[b], 4), "x_high": round(edges[b + 1], 4), "episodes": n,
-           "success_rate": round(wins / n, 4) if n else float("nan")}
+           "success_rate": round(wins / n, 4) if n else float("nan"),
+           "reached_rate": round(float((m & reached).sum()) / n, 4) if n else float("nan"),
+           "crossed_rate": round(float((m & crossed).sum()) / n, 4) if n else float("nan")}
     for s in BEHAVIOURS:
       row[f"share_{s}"] = round(float((m & (strategy == s)).sum()) / n, 4) if n else float("nan")
       row[f"success_share_{s}"] = (round(float((m & success & (strategy == s)).sum()) / wins, 4)

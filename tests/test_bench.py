@@ -154,10 +154,15 @@ def test_episode_digest_bins_target_x_and_keeps_a_subset(tmp_path):
   # near targets: grabs that all succeed; far ones: punches, half of them succeed; one fault
   strategy = np.where(far, BEHAVIOURS.index("punch"), BEHAVIOURS.index("grab"))
   success = ~far | (np.arange(n) % 2 == 0)
+  # far punches all reach the target at some step, but only the successes stay there; a
+  # quarter of the far boxes cross the barrier
+  first_success_step = np.where(far | success, 10, -1)
+  crossed = far & (np.arange(n) % 4 == 1)
   fault = np.zeros(n, bool)
   fault[0] = True
   cols = {c: np.zeros(n) for c in tables.COLUMNS}
   cols.update(episode=np.arange(n), target_x=x, strategy=strategy, success=success,
+              first_success_step=first_success_step, crossed_barrier=crossed,
               physics_fault=fault)
   tables.write_parquet(cols, tmp_path / "episodes.parquet")
   episode_digest.main(episode_digest.Args(str(tmp_path / "episodes.parquet"),
@@ -167,6 +172,8 @@ def test_episode_digest_bins_target_x_and_keeps_a_subset(tmp_path):
   near, far_row = rows
   assert float(near["success_rate"]) == 1.0 and float(near["share_grab"]) == 1.0
   assert float(far_row["success_rate"]) == 0.5 and float(far_row["success_share_punch"]) == 1.0
+  assert float(near["reached_rate"]) == 1.0 and float(far_row["reached_rate"]) == 1.0
+  assert float(near["crossed_rate"]) == 0.0 and float(far_row["crossed_rate"]) == 0.25
   sub = tables.read_parquet(tmp_path / "d_episodes.parquet")
   assert len(sub["episode"]) == 50 and len(set(sub["episode"])) == 50
   assert set(sub["strategy"]) <= {"grab", "punch"}
