@@ -54,14 +54,14 @@ def by_x_rows(table: dict, bins: int) -> list[dict]:
   for b in range(bins):
     m = which == b
     n, wins = int(m.sum()), int((m & success).sum())
+    of_bin = lambda mask: round(int(mask.sum()) / n, 4) if n else float("nan")
+    of_wins = lambda mask: round(int(mask.sum()) / wins, 4) if wins else float("nan")
     row = {"x_low": round(edges[b], 4), "x_high": round(edges[b + 1], 4), "episodes": n,
-           "success_rate": round(wins / n, 4) if n else float("nan"),
-           "reached_rate": round(float((m & reached).sum()) / n, 4) if n else float("nan"),
-           "crossed_rate": round(float((m & crossed).sum()) / n, 4) if n else float("nan")}
+           "success_rate": of_bin(m & success), "reached_rate": of_bin(m & reached),
+           "crossed_rate": of_bin(m & crossed)}
     for s in BEHAVIOURS:
-      row[f"share_{s}"] = round(float((m & (strategy == s)).sum()) / n, 4) if n else float("nan")
-      row[f"success_share_{s}"] = (round(float((m & success & (strategy == s)).sum()) / wins, 4)
-                                   if wins else float("nan"))
+      row[f"share_{s}"] = of_bin(m & (strategy == s))
+      row[f"success_share_{s}"] = of_wins(m & success & (strategy == s))
     rows.append(row)
   return rows
 
