@@ -23,6 +23,8 @@ TRAIN_MEAN = "train_mean"      # the cycles' sums over the epoch's clean explora
 TEST_MEAN = "test_mean"        # the cycles' sums over the epoch's clean test episodes
 LEARNED_MEAN = "learned_mean"  # the mean of the cycles that had a replay to learn from
 SUM = "sum"                    # a count over the cycles
+TEST_CYCLE_MIN = "test_cycle_min"  # the lowest of the cycles' own test success rates
+TEST_CYCLE_MAX = "test_cycle_max"  # the highest of them
 OF_STATE = "of_state"          # of the epoch's final training state
 OF_LOOP = "of_loop"            # set by the Python loop around the epoch program
 
@@ -64,6 +66,11 @@ METRICS = (
     Metric("steps_per_s", OF_LOOP),
     *_behaviour_metrics("share"),
     *_behaviour_metrics("success"),
+    # how far the policy's test success moves between the cycles of an epoch (each cycle tests
+    # the policy at its start, after the last cycle's gradient steps); a cycle's rate rests on
+    # its num_test_envs / n_cycles episodes alone, so with few of them it spreads by chance
+    Metric("test_success_cycle_min", TEST_CYCLE_MIN),
+    Metric("test_success_cycle_max", TEST_CYCLE_MAX),
     # the divisors of the means and the checks' inputs
     Metric("train_episodes", SUM, column=False),
     Metric("test_episodes", SUM, column=False),
@@ -108,7 +115,21 @@ def reduce_cycles(cycle_metrics: dict) -> dict:
   for k, total in totals.items():
     if reduction(k) in DIVISOR:
       out[k] = mean_over(total, totals[DIVISOR[reduction(k)]])
+  if "test_success" in cycle_metrics:
+    out.update(cycle_extremes(cycle_metrics["test_success"], cycle_metrics["test_episodes"]))
   return out
+
+
+def cycle_extremes(success_sums, episodes) -> dict:
+  """The lowest and highest test success rate among the cycles that had clean test episodes
+  (NaN where none had)."""
+  tested = episodes > 0
+  rate = success_sums / jnp.maximum(episodes, 1)
+  lowest = jnp.where(tested, rate, jnp.inf).min()
+  highest = jnp.where(tested, rate, -jnp.inf).max()
+  none = ~tested.any()
+  return {"test_success_cycle_min": jnp.where(none, jnp.nan, lowest),
+          "test_success_cycle_max": jnp.where(none, jnp.nan, highest)}
 
 
 def divergence(metrics: dict) -> list[str]:
@@ -126,7 +147,8 @@ def divergence(metrics: dict) -> list[str]:
 def csv_row(epoch: int, env_steps: int, wall_time: float, steps_per_s: float,
             metrics: dict) -> dict:
   """The row of metrics.csv of an epoch: the loop's numbers and the epoch's columns."""
-  check_known(metrics, (TRAIN_MEAN, TEST_MEAN, LEARNED_MEAN, SUM, OF_STATE))
+  check_known(metrics, (TRAIN_MEAN, TEST_MEAN, LEARNED_MEAN, SUM, OF_STATE, TEST_CYCLE_MIN,
+                        TEST_CYCLE_MAX))
   row = {"epoch": epoch, "env_steps": env_steps, "wall_time": round(wall_time, 3),
          "steps_per_s": round(steps_per_s, 1)}
   row.update({k: v for k, v in metrics.items() if BY_NAME[k].column})

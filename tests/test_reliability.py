@@ -434,7 +434,8 @@ def test_a_fully_faulty_run_reports_no_metrics_and_stops_on_its_fault_share(tmp_
   assert len(errors) == 1 and "4 of the 4 episodes of epoch 1" in errors[0]
   assert "--max-fault-share 0.5" in errors[0] and "diverged" not in err
   (row,) = list(csv.DictReader((run / "metrics.csv").open()))
-  for k in ("test_success", "test_return", "train_success", "train_return", "critic_loss"):
+  for k in ("test_success", "test_return", "train_success", "train_return", "critic_loss",
+            "test_success_cycle_min", "test_success_cycle_max"):
     assert np.isnan(float(row[k])), k
   assert float(row["physics_faults"]) == 4 and "no episode without a physics fault" in err
   assert checkpoint.latest_epoch(run) is None
@@ -446,6 +447,30 @@ def test_epoch_means_weigh_every_clean_episode_alike():
   sums, counts = jnp.array([2.0, 0.0]), jnp.array([2, 1])
   assert float(mean_over(sums, counts.sum())) == pytest.approx(2 / 3)
   assert np.isnan(float(mean_over(jnp.zeros(2), jnp.array(0))))
+
+
+def test_the_epoch_reports_the_lowest_and_highest_test_success_of_its_cycles():
+  from agents.metrics import reduce_cycles
+  # three cycles: 1 of 4, none tested (every test episode faulted), 3 of 4
+  cycles = {"test_success": jnp.array([1.0, 0.0, 3.0]), "test_episodes": jnp.array([4, 0, 4]),
+            "learned_cycles": jnp.array([1, 1, 1])}
+  out = reduce_cycles(cycles)
+  assert float(out["test_success"]) == pytest.approx(0.5)
+  # the untested cycle is no 0
+  assert float(out["test_success_cycle_min"]) == pytest.approx(0.25)
+  assert float(out["test_success_cycle_max"]) == pytest.approx(0.75)
+  none = reduce_cycles({**cycles, "test_episodes": jnp.zeros(3, jnp.int32)})
+  assert np.isnan(float(none["test_success_cycle_min"]))
+  assert np.isnan(float(none["test_success_cycle_max"]))
+
+
+def test_metrics_csv_holds_the_cycles_extremes_of_test_success(two_epoch_run):
+  import csv
+  rows = list(csv.DictReader((two_epoch_run / "metrics.csv").open()))
+  assert len(rows) == 2
+  for r in rows:  # one cycle an epoch: its rate is the epoch's
+    assert float(r["test_success_cycle_min"]) == float(r["test_success"])
+    assert float(r["test_success_cycle_max"]) == float(r["test_success"])
 
 
 
