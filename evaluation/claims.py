@@ -201,11 +201,22 @@ def c5_time_to_learn(groups) -> Claim:
       if any(v is None for v in t):
         return Claim("C5", statement, measure, f"{env} runs have no success_{skill} column",
                      MISSING)
-      times[env] = float(np.mean(t))
-    vals = np.array(list(times.values()))
-    ok &= bool(np.isfinite(vals).all() and vals.max() <= 2 * vals.min())
-    figs.append(f"{skill}: " + ", ".join(f"{e} {v / 1e6:.1f}M" for e, v in times.items()))
+      times[env] = t
+    means = np.array([np.mean(t) for t in times.values()])  # inf where a seed never learned it
+    ok &= bool(np.isfinite(means).all() and means.max() <= 2 * means.min())
+    figs.append(f"{skill}: " + ", ".join(f"{e} {_time_to_learn(t)}" for e, t in times.items()))
   return Claim("C5", statement, measure, "; ".join(figs), HOLDS if ok else FAILS)
+
+
+def _time_to_learn(times: list) -> str:
+  """The mean over seeds, or over those that learned the skill, naming how many never did."""
+  learned = [t for t in times if np.isfinite(t)]
+  if not learned:
+    return f"never ({len(times)} seeds)"
+  mean = f"{np.mean(learned) / 1e6:.1f}M"
+  if len(learned) == len(times):
+    return mean
+  return f"{mean} in {len(learned)} of {len(times)} seeds, never in the others"
 
 
 def _relative_end(r: Run):

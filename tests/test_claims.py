@@ -117,6 +117,21 @@ def test_claims_fail_where_the_runs_contradict_them(tmp_path):
     assert verdicts[cid] == claims.FAILS, (cid, verdicts)
 
 
+def test_time_to_learn_names_the_seeds_that_never_learn_a_skill(tmp_path):
+  """C5 with one of two Wall seeds never grabbing: the mean over seeds is infinite, so the
+  claim fails, and the figures give the mean of the seed that learned and say the other never
+  did (instead of an infinite mean)."""
+  dirs = [_write_run(tmp_path / "wall-s0", "wall", _curve(20, 0.0, 0.5, 4, 6)),
+          _write_run(tmp_path / "wall-s1", "wall", _curve(20, 0.0, 0.5, 4, 100))]
+  for env in ("ditch", "wall_target_near"):
+    dirs.append(_write_run(tmp_path / env, env, _curve(20, 0.0, 0.5, 4, 6)))
+  c5 = next(c for c in claims.check(claims.load_runs(dirs)) if c.id == "C5")
+  assert c5.verdict == claims.FAILS
+  # grab successes of >= 2% come at the first epoch with s >= 0.1 from epoch 6 on: 7M steps
+  assert "grab: wall 7.0M in 1 of 2 seeds, never in the others, ditch 7.0M" in c5.figures
+  assert "inf" not in c5.figures and "punch: wall 5.0M," in c5.figures
+
+
 def test_missing_runs_are_not_measured(tmp_path):
   rng = np.random.default_rng(2)
   dirs = [_write_run(tmp_path / "wall", "wall", _curve(10, 0.0, 0.4, 2, 3))]  # no eval
