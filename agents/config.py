@@ -66,6 +66,11 @@ class AgentConfig:
   replay_retention: str = "fifo"
   """Which episodes a full replay overwrites: fifo (the oldest) or random (uniformly random
   ones, as baselines' buffer)."""
+  policy_average: float = 0.0
+  """The policy of the test episodes and of a checkpoint (eval, export): an exponential average
+  of the actor's weights over cycles, avg <- policy_average * avg + (1 - policy_average) *
+  actor after each cycle's gradient steps (0: the actor itself). Exploration always runs the
+  actor. It smooths the swings of the policy from cycle to cycle."""
   fused_update: bool = False
   """One gradient step's network passes batched: the target and online actors as one stacked
   pass, the target critic on o' and the critic on (o, u) and (o, pi) as another (fewer, larger
@@ -110,6 +115,8 @@ class AgentConfig:
     for name in ("polyak", "random_eps"):
       if not 0 <= getattr(self, name) <= 1:
         raise ValueError(f"{name} must be in [0, 1], got {getattr(self, name)}")
+    if not 0 <= self.policy_average < 1:
+      raise ValueError(f"policy_average must be in [0, 1), got {self.policy_average}")
     if self.gamma is not None and not 0 < self.gamma < 1:
       raise ValueError(f"gamma must be in (0, 1), got {self.gamma}")
     if self.noise_eps_range is not None and not 0 <= self.noise_eps_range[0] <= \

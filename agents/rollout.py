@@ -77,10 +77,11 @@ def noise_scales(key, n: int, cfg: AgentConfig):
 
 
 def rollout(env, policy: Policy, key, n_explore: int, n_test: int, progress, cfg: AgentConfig,
-            constrain=lambda x: x):
-  """n_explore exploration episodes, then n_test of the deterministic policy, as one batch.
-  Returns (Episodes of the exploration episodes, their RolloutStats, the test RolloutStats).
-  `constrain` places batch arrays (sharding over devices)."""
+            constrain=lambda x: x, test_policy: Policy | None = None):
+  """n_explore exploration episodes, then n_test of the deterministic policy (test_policy
+  where given, else policy), as one batch. Returns (Episodes of the exploration episodes,
+  their RolloutStats, the test RolloutStats). `constrain` places batch arrays (sharding over
+  devices)."""
   n = n_explore + n_test
   k_reset, k_noise, k_steps = jax.random.split(key, 3)
   state = reset(env, k_reset, n, progress, constrain)
@@ -90,6 +91,9 @@ def rollout(env, policy: Policy, key, n_explore: int, n_test: int, progress, cfg
 
   def act(obs, k):
     u = policy.act(obs["observation"], obs["desired_goal"])
+    if test_policy is not None:
+      u = jnp.where(explore[:, None], u,
+                    test_policy.act(obs["observation"], obs["desired_goal"]))
     return exploration_actions(k, u, noise_std, random_eps, cfg)
 
   final, steps = unroll(env, state, act, jax.random.split(k_steps, env.episode_length),

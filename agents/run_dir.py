@@ -113,10 +113,11 @@ def export_policy(run_dir: Path, out: Path) -> int:
   digest); returns its epoch."""
   import shutil
   from flax import serialization
-  _, _, weights, epoch, _ = load_weights_checked(run_dir, "native")
+  _, agent, weights, epoch, _ = load_weights_checked(run_dir, "native")
   out = Path(out)
   out.mkdir(parents=True, exist_ok=True)
-  blob = serialization.to_bytes({"actor_params": weights.actor_params, "norm_o": weights.norm_o,
+  actor_params = agent.test_policy(weights).actor_params
+  blob = serialization.to_bytes({"actor_params": actor_params, "norm_o": weights.norm_o,
                                  "norm_g": weights.norm_g, "epoch": epoch,
                                  "env_steps": int(weights.env_steps)})
   (out / POLICY_FILE).write_bytes(blob)
@@ -136,7 +137,7 @@ def load_policy(run_dir: Path, backend: str, max_envs: int = 0, env_set=(),
   if not path.exists():
     env, agent, weights, epoch, verified = load_weights_checked(run_dir, backend, max_envs,
                                                                 env_set, allow_unverified)
-    return env, agent.policy(weights), epoch, int(weights.env_steps), verified
+    return env, agent.test_policy(weights), epoch, int(weights.env_steps), verified
   import jax
   import numpy as np
   from flax import serialization

@@ -290,6 +290,7 @@ def learn(args: TrainArgs, run_dir: Path, backend: str, stop: StopRequest) -> in
   compile; then train()."""
   import jax
   from agents import checkpoint, sharding
+  from agents.training import averaged_actor
   check_writable(run_dir)
   settings, start_fresh = run_settings(args, run_dir, backend)
   env, agent, mesh = make_learner(settings, settings["backend"], args.devices)
@@ -317,6 +318,8 @@ def learn(args: TrainArgs, run_dir: Path, backend: str, stop: StopRequest) -> in
                     target_actor_params=src.target_actor_params,
                     target_critic_params=src.target_critic_params,
                     norm_o=src.norm_o, norm_g=src.norm_g)
+    if averaged_actor(ts) is not None:  # the average starts at the actor it continues
+      ts = ts.replace(avg_actor_params=jax.tree.map(jax.numpy.copy, src.actor_params))
     ts = sharding.place_training_state(ts, mesh)
   stop.check()
   return train(args, Learning(run_dir, settings, env, agent, mesh, ts, start_epoch, start_fresh,

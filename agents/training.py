@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import jax
@@ -52,6 +53,30 @@ class Weights:
   norm_o: normalizer.NormalizerState
   norm_g: normalizer.NormalizerState
   env_steps: jax.Array  # () int32: exploration env steps of the state
+
+
+# A run with policy_average keeps the actor's average over cycles. Its states and weights are
+# these subclasses, so that every other run's checkpoints keep the structure they always had.
+@struct.dataclass
+class AveragedWeights(Weights):
+  avg_actor_params: dict  # the actor's weights averaged over cycles
+
+
+@struct.dataclass
+class AveragedTrainingState(TrainingState):
+  avg_actor_params: dict
+
+  def weights(self) -> AveragedWeights:
+    return AveragedWeights(**_fields(super().weights()), avg_actor_params=self.avg_actor_params)
+
+
+def _fields(x) -> dict:
+  return {f.name: getattr(x, f.name) for f in dataclasses.fields(x)}
+
+
+def averaged_actor(ts: TrainingState | Weights) -> dict | None:
+  """The actor's average a state (or its weights) keeps, None where it keeps none."""
+  return getattr(ts, "avg_actor_params", None)
 
 
 def optimizer(lr: float, max_grad_norm: float) -> optax.GradientTransformation:
@@ -112,7 +137,7 @@ class DDPGHER:
       critic_params = jax.vmap(lambda k: self.critic.init(k, o, g, u))(jax.random.split(k_c))
     else:
       critic_params = self.critic.init(k_c, o, g, u)
-    return TrainingState(
+    ts = TrainingState(
         actor_params=actor_params, critic_params=critic_params,
         # copies: donated buffers must not alias
         target_actor_params=jax.tree.map(jnp.copy, actor_params),
@@ -123,6 +148,10 @@ class DDPGHER:
         replay=replay.init(self.capacity, self.T, self.env.observation_size,
                            self.env.goal_size, self.env.action_size),
         env_steps=jnp.zeros((), jnp.int32), grad_steps=jnp.zeros((), jnp.int32), key=key)
+    if not self.cfg.policy_average:
+      return ts
+    return AveragedTrainingState(**_fields(ts),
+                                 avg_actor_params=jax.tree.map(jnp.copy, actor_params))
 
   # One gradient step ---------------------------------------------------------------------
 
@@ -134,6 +163,20 @@ class DDPGHER:
   def policy(self, ts: TrainingState | Weights) -> Policy:
     """The deterministic policy of a state (or of its weights): its actor and normalizers."""
     return Policy(ts.actor_params, ts.norm_o, ts.norm_g, self.actor, self.cfg.norm_clip)
+
+  def test_policy(self, ts: TrainingState | Weights) -> Policy:
+    """The policy the test episodes, eval and export run: the averaged actor where one is kept
+    (policy_average), else the actor."""
+    avg = averaged_actor(ts)
+    return self.policy(ts) if avg is None else self.policy(ts).with_params(avg)
+
+  def average_actor(self, ts: TrainingState) -> TrainingState:
+    """avg <- r * avg + (1 - r) * actor (r = policy_average), where an average is kept."""
+    if averaged_actor(ts) is None:
+      return ts
+    r = self.cfg.policy_average
+    return ts.replace(avg_actor_params=jax.tree.map(lambda a, b: r * a + (1 - r) * b,
+                                                    ts.avg_actor_params, ts.actor_params))
 
   def sample(self, key, ts: TrainingState, batch_size: int | None = None):
     """A relabelled batch from the replay (batch_size default: the configured one)."""
@@ -233,9 +276,10 @@ class DDPGHER:
     n_batches gradient steps, with the target networks updated as configured."""
     cfg = self.cfg
     key, k_roll, k_norm, k_upd = jax.random.split(ts.key, 4)
+    test_policy = None if averaged_actor(ts) is None else self.test_policy(ts)
     episodes, stats, test_stats = rollout(
         self.env, self.policy(ts), k_roll, cfg.num_envs, self.test_envs_per_cycle,
-        ts.env_steps.astype(jnp.float32), cfg, self.constrain)
+        ts.env_steps.astype(jnp.float32), cfg, self.constrain, test_policy)
     ts = self.store_and_update_normalizers(ts, episodes, ~stats.fault, k_norm)
     ts = ts.replace(key=key, env_steps=ts.env_steps + cfg.num_envs * self.T)
     # 0 means once per cycle: grad_steps advances n_batches a cycle, so the last step of
@@ -249,6 +293,7 @@ class DDPGHER:
 
     ts, upd_metrics = jax.lax.scan(step, ts, jax.random.split(k_upd, cfg.n_batches),
                                    unroll=cfg.update_unroll)
+    ts = self.average_actor(ts)
     metrics = {k: v.mean() for k, v in upd_metrics.items()}
     # sums and counts (agents/metrics.py): the epoch divides once, so that every clean
     # episode weighs the same
@@ -267,7 +312,8 @@ class DDPGHER:
 
   def params_finite(self, ts: TrainingState | Weights):
     """Whether every weight of the networks and their targets is finite."""
-    nets = (ts.actor_params, ts.critic_params, ts.target_actor_params, ts.target_critic_params)
+    nets = (ts.actor_params, ts.critic_params, ts.target_actor_params, ts.target_critic_params,
+            averaged_actor(ts))  # None where no average is kept: no leaves
     return jnp.all(jnp.stack([jnp.isfinite(x).all() for x in jax.tree.leaves(nets)]))
 
   def epoch(self, ts: TrainingState):

@@ -9,7 +9,7 @@ from flax import struct
 
 from agents import her, losses, normalizer, replay
 from agents.config import AgentConfig
-from agents.training import DDPGHER
+from agents.training import DDPGHER, TrainingState, Weights, averaged_actor
 from mjx_envs.scripted import native_env
 from tiny_runs import metric_rows, tiny_args
 
@@ -286,3 +286,85 @@ def test_test_episodes_in_a_rollout_follow_the_deterministic_policy():
   assert agent.test_envs_per_cycle == 3
   _, m = jax.jit(agent.cycle)(ts)
   assert {"test_success", "test_return"} <= set(m)
+
+
+def test_a_rollouts_test_episodes_run_their_own_policy_where_one_is_given():
+  """With test_policy, the exploration episodes run the first policy as before and the test
+  episodes the second, in the same batch."""
+  from agents.rollout import rollout
+  env = ActionEchoEnv()
+  agent = DDPGHER(env, AgentConfig(num_envs=4, num_test_envs=3, n_cycles=1, n_batches=1,
+                                   batch_size=16, buffer_size=500))
+  ts, other = agent.init(jax.random.PRNGKey(0)), agent.init(jax.random.PRNGKey(1))
+  run = jax.jit(lambda a, b, two: rollout(
+      env, agent.policy(a), jax.random.PRNGKey(7), 4, 3, 0.0, agent.cfg,
+      test_policy=agent.policy(b) if two else None), static_argnums=2)
+  ep_a, train_a, test_a = run(ts, ts, False)
+  _, _, test_b = run(other, other, False)
+  ep_ab, train_ab, test_ab = run(ts, other, True)
+  np.testing.assert_array_equal(np.asarray(ep_ab.u), np.asarray(ep_a.u))
+  np.testing.assert_array_equal(np.asarray(train_ab.ret), np.asarray(train_a.ret))
+  np.testing.assert_array_equal(np.asarray(test_ab.ret), np.asarray(test_b.ret))
+  assert np.abs(np.asarray(test_a.ret) - np.asarray(test_b.ret)).min() > 1e-3
+
+
+def test_policy_average_keeps_the_actors_average_and_the_test_episodes_run_it():
+  """policy_average r: after each cycle avg = r * avg + (1 - r) * actor, the cycle's test
+  episodes run the average its state holds, and off (0) no average is kept at all."""
+  from agents.rollout import rollout
+  env = ActionEchoEnv()
+  cfg = AgentConfig(num_envs=4, num_test_envs=3, n_cycles=1, n_batches=3, batch_size=16,
+                    buffer_size=500)
+  plain = DDPGHER(env, cfg).init(jax.random.PRNGKey(0))
+  assert type(plain) is TrainingState and averaged_actor(plain) is None  # the old structure
+  assert type(plain.weights()) is Weights
+  agent = DDPGHER(env, cfg.replace(policy_average=0.75))
+  ts = agent.init(jax.random.PRNGKey(0))
+  leaves = lambda tree: [np.asarray(x) for x in jax.tree.leaves(tree)]
+  for a, b in zip(leaves(ts.avg_actor_params), leaves(ts.actor_params)):
+    np.testing.assert_array_equal(a, b)
+  # an average unlike the actor, to tell which one the test episodes run
+  ts = ts.replace(avg_actor_params=agent.init(jax.random.PRNGKey(1)).actor_params)
+  after, m = jax.jit(agent.cycle)(ts)
+  moved = [np.abs(a - b).max() for a, b in zip(leaves(after.actor_params), leaves(ts.actor_params))]
+  assert max(moved) > 0  # the cycle's gradient steps changed the actor
+  for avg, old, actor in zip(leaves(after.avg_actor_params), leaves(ts.avg_actor_params),
+                             leaves(after.actor_params)):
+    np.testing.assert_allclose(avg, 0.75 * old + 0.25 * actor, rtol=1e-6, atol=1e-7)
+  assert agent.test_policy(after).actor_params is after.avg_actor_params
+  assert agent.test_policy(after.weights()).actor_params is after.avg_actor_params
+  # the test episodes of the cycle: the rollout's with the average as their policy
+  k_roll = jax.random.split(ts.key, 4)[1]
+  roll = lambda test_params: jax.jit(lambda s, p: rollout(
+      env, agent.policy(s), k_roll, 4, 3, 0.0, agent.cfg,
+      test_policy=agent.policy(s).with_params(p)))(ts, test_params)[2].ret
+  by_avg, by_actor = roll(ts.avg_actor_params), roll(ts.actor_params)
+  np.testing.assert_allclose(float(m["test_return"]), float(by_avg.sum()), rtol=1e-6)
+  assert abs(float(by_avg.sum()) - float(by_actor.sum())) > 1e-3
+  with pytest.raises(ValueError, match="policy_average"):
+    AgentConfig(policy_average=1.0)
+
+
+def test_eval_and_export_read_the_averaged_policy(tmp_path):
+  """A run with --policy-average: eval's policy and the exported one hold the average of its
+  checkpoint, not its actor."""
+  import train
+  import eval as evaluate
+  from agents import checkpoint
+  from agents import run_dir as runs
+  run = tmp_path / "averaged"
+  assert train.main(_tiny_args(run, policy_average=0.5)) == 0
+  _, agent, weights, _, _ = runs.load_weights_checked(run, "native")
+  leaves = lambda tree: [np.asarray(x) for x in jax.tree.leaves(tree)]
+  avg, actor = leaves(weights.avg_actor_params), leaves(weights.actor_params)
+  assert max(np.abs(a - b).max() for a, b in zip(avg, actor)) > 0
+  for policy in (runs.load_policy(run, "native")[1], None):
+    if policy is None:  # the exported policy
+      assert evaluate.main(["export", str(run), "--out", str(tmp_path / "policy")]) == 0
+      policy = runs.load_policy(tmp_path / "policy", "native")[1]
+    for a, b in zip(leaves(policy.actor_params), avg):
+      np.testing.assert_array_equal(a, b)
+  # a resume restores the average with the rest of the state
+  epoch = checkpoint.latest_epoch(run)
+  assert train.main(_tiny_args(run, policy_average=0.5, total_steps=300, resume=True)) == 0
+  assert checkpoint.latest_epoch(run) == epoch + 1
