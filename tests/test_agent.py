@@ -358,10 +358,9 @@ def test_eval_and_export_read_the_averaged_policy(tmp_path):
   leaves = lambda tree: [np.asarray(x) for x in jax.tree.leaves(tree)]
   avg, actor = leaves(weights.avg_actor_params), leaves(weights.actor_params)
   assert max(np.abs(a - b).max() for a, b in zip(avg, actor)) > 0
-  for policy in (runs.load_policy(run, "native")[1], None):
-    if policy is None:  # the exported policy
-      assert evaluate.main(["export", str(run), "--out", str(tmp_path / "policy")]) == 0
-      policy = runs.load_policy(tmp_path / "policy", "native")[1]
+  assert evaluate.main(["export", str(run), "--out", str(tmp_path / "policy")]) == 0
+  exported = runs.load_policy(tmp_path / "policy", "native")[1]
+  for policy in (runs.load_policy(run, "native")[1], exported):
     for a, b in zip(leaves(policy.actor_params), avg):
       np.testing.assert_array_equal(a, b)
   # a resume restores the average with the rest of the state
