@@ -49,6 +49,9 @@ class EvalArgs:
   allow_unverified: bool = False
   """Evaluate a checkpoint without readable checksums (sha256sums.json) instead of passing over
   it; eval_settings.json records that the weights were unverified."""
+  raw_actor: bool = False
+  """A run of --policy-average: sweep the actor as learned, not the average its test episodes
+  ran (the same --seed gives both the same episodes, a paired comparison)."""
 
 
 @dataclasses.dataclass
@@ -78,6 +81,8 @@ class ExportArgs:
   out: str
   """New directory: the run's config and metrics and its latest policy (actor weights and
   normalizers, policy.msgpack, under 1 MB), which eval.py evaluates like a run."""
+  raw_actor: bool = False
+  """A run of --policy-average: export the actor as learned, not its average."""
 
 
 @dataclasses.dataclass
@@ -102,11 +107,11 @@ def load_run(run_dir: Path, backend: str, max_envs: int = 0, env_set=()):
 
 
 def load_policy(run_dir: Path, backend: str, max_envs: int = 0, env_set=(),
-                allow_unverified: bool = False):
+                allow_unverified: bool = False, raw_actor: bool = False):
   """agents.run_dir.load_policy (a run or an exported policy), its errors as EvalError."""
   from agents import run_dir as runs
   try:
-    return runs.load_policy(run_dir, backend, max_envs, env_set, allow_unverified)
+    return runs.load_policy(run_dir, backend, max_envs, env_set, allow_unverified, raw_actor)
   except runs.RunError as e:
     raise EvalError(str(e)) from None
 
@@ -172,7 +177,7 @@ def evaluate(args: EvalArgs) -> int:
   chunk = args.chunk or (8192 if backend in ("mjx", "warp") else 512)
   env, policy, epoch, env_steps, verified = load_policy(
       run_dir, backend, max_envs=min(chunk, args.episodes), env_set=args.env_set,
-      allow_unverified=args.allow_unverified)
+      allow_unverified=args.allow_unverified, raw_actor=args.raw_actor)
   out = Path(args.out) if args.out else run_dir / "eval"
   try:
     (out / "figures").mkdir(parents=True, exist_ok=True)
@@ -243,6 +248,7 @@ def write_settings(path: Path, run_dir: Path, env, epoch: int, args: EvalArgs,
               "backend": env.backend,
               "target_region_at_env_step": env_steps,
               "episodes": args.episodes, "seed": args.seed, "env": env.name,
+              "raw_actor": args.raw_actor,
               "env_set": list(args.env_set), "task_config": dataclasses.asdict(env.config)}
   path.write_text(json.dumps(settings, indent=1))
 
@@ -330,7 +336,7 @@ def export(args: ExportArgs) -> int:
   if dst.exists() and any(dst.iterdir()):
     raise EvalError(f"{dst} exists and is not empty (export writes a new directory)")
   try:
-    epoch = runs.export_policy(Path(args.run_dir), dst)
+    epoch = runs.export_policy(Path(args.run_dir), dst, args.raw_actor)
   except runs.RunError as e:
     raise EvalError(str(e)) from None
   size = (dst / runs.POLICY_FILE).stat().st_size

@@ -160,10 +160,13 @@ class AgentConfig:
 # The presets. The GPU backends (mjx, warp) share one learner: only the physics differs.
 # Chosen by the Wall screen on one H200 (2026-12-15, RESULTS.md): 67 gradient samples per
 # stored transition, 2048 envs so that the policy changes often per env step, a layer-normed
-# critic; 5 cycles keep an epoch at a few seconds (one cycle is ~1 s on warp).
+# critic; 5 cycles keep an epoch at a few seconds (one cycle is ~1 s on warp). The policy the
+# tests, eval and export run is the actor averaged over about ten cycles (policy_average 0.9):
+# the actor swings from cycle to cycle late in training, and on Wall (one H100, 2026-12-22,
+# seeds 0 and 1, 36-39M steps) the average beat the same run's actor on the same episodes.
 GPU_DEFAULTS = AgentConfig(num_envs=2048, n_cycles=5, n_batches=1000, batch_size=8192,
                            buffer_size=10_000_000, target_update_every=10,
-                           critic_layer_norm=True)
+                           critic_layer_norm=True, policy_average=0.9)
 # The published HER setup (baselines): 19 MPI workers x 2 envs, 50 cycles of 40 gradient steps
 # per epoch, each on 256 transitions per worker with the gradients averaged (one batch of
 # 19 x 256), a 1M-transition buffer per worker, targets updated once per cycle.

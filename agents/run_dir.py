@@ -108,15 +108,16 @@ def _env_and_agent(run_dir: Path, settings: dict, backend: str, max_envs: int, e
     raise RunError(f"--env-set: {e}") from None
 
 
-def export_policy(run_dir: Path, out: Path) -> int:
+def export_policy(run_dir: Path, out: Path, raw_actor: bool = False) -> int:
   """Write a run's latest good policy to out/ (config.json, metrics.csv, POLICY_FILE and its
-  digest); returns its epoch."""
+  digest); returns its epoch. raw_actor: the actor as learned, not its average (a run of
+  policy_average; elsewhere the two are one)."""
   import shutil
   from flax import serialization
   _, agent, weights, epoch, _ = load_weights_checked(run_dir, "native")
   out = Path(out)
   out.mkdir(parents=True, exist_ok=True)
-  actor_params = agent.test_policy(weights).actor_params
+  actor_params = _policy_of(agent, weights, raw_actor).actor_params
   blob = serialization.to_bytes({"actor_params": actor_params, "norm_o": weights.norm_o,
                                  "norm_g": weights.norm_g, "epoch": epoch,
                                  "env_steps": int(weights.env_steps)})
@@ -128,16 +129,27 @@ def export_policy(run_dir: Path, out: Path) -> int:
   return epoch
 
 
+def _policy_of(agent, weights, raw_actor: bool):
+  """The test policy of a checkpoint's weights (the average where the run keeps one), or with
+  raw_actor the actor as learned."""
+  return agent.policy(weights) if raw_actor else agent.test_policy(weights)
+
+
 def load_policy(run_dir: Path, backend: str, max_envs: int = 0, env_set=(),
-                allow_unverified: bool = False):
+                allow_unverified: bool = False, raw_actor: bool = False):
   """(env, Policy, epoch, env steps, verified) of a run's latest good checkpoint, or of an
-  exported policy (a directory with POLICY_FILE, always verified by its digest)."""
+  exported policy (a directory with POLICY_FILE, always verified by its digest); raw_actor:
+  a run's actor as learned rather than the average a run of policy_average tests."""
   run_dir = Path(run_dir)
   path = run_dir / POLICY_FILE
   if not path.exists():
     env, agent, weights, epoch, verified = load_weights_checked(run_dir, backend, max_envs,
                                                                 env_set, allow_unverified)
-    return env, agent.test_policy(weights), epoch, int(weights.env_steps), verified
+    return (env, _policy_of(agent, weights, raw_actor), epoch, int(weights.env_steps),
+            verified)
+  if raw_actor:
+    raise RunError(f"{run_dir} is an exported policy, which holds one actor: export the run "
+                   "with --raw-actor instead")
   import jax
   import numpy as np
   from flax import serialization

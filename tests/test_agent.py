@@ -347,7 +347,7 @@ def test_policy_average_keeps_the_actors_average_and_the_test_episodes_run_it():
 
 def test_eval_and_export_read_the_averaged_policy(tmp_path):
   """A run with --policy-average: eval's policy and the exported one hold the average of its
-  checkpoint, not its actor."""
+  checkpoint, not its actor; with --raw-actor both hold the actor."""
   import train
   import eval as evaluate
   from agents import checkpoint
@@ -363,6 +363,14 @@ def test_eval_and_export_read_the_averaged_policy(tmp_path):
   for policy in (runs.load_policy(run, "native")[1], exported):
     for a, b in zip(leaves(policy.actor_params), avg):
       np.testing.assert_array_equal(a, b)
+  # --raw-actor: the actor as learned, in eval and in export
+  assert evaluate.main(["export", str(run), "--out", str(tmp_path / "actor"), "--raw-actor"]) == 0
+  for policy in (runs.load_policy(run, "native", raw_actor=True)[1],
+                 runs.load_policy(tmp_path / "actor", "native")[1]):
+    for a, b in zip(leaves(policy.actor_params), actor):
+      np.testing.assert_array_equal(a, b)
+  with pytest.raises(runs.RunError, match="exported policy"):
+    runs.load_policy(tmp_path / "policy", "native", raw_actor=True)
   # a resume restores the average with the rest of the state
   epoch = checkpoint.latest_epoch(run)
   assert train.main(_tiny_args(run, policy_average=0.5, total_steps=300, resume=True)) == 0

@@ -181,6 +181,39 @@ def test_episode_digest_bins_target_x_and_keeps_a_subset(tmp_path):
     episode_digest.main(episode_digest.Args(str(tmp_path / "none.parquet"), str(tmp_path / "e")))
 
 
+def test_paired_success_differences_two_sweeps_of_the_same_episodes(tmp_path):
+  import numpy as np
+  import paired_success
+  from evaluation import tables
+  n = 200
+  x = np.where(np.arange(n) < n // 2, 0.26, 0.50)  # two bins of 100 episodes
+  a_wins = np.arange(n) % 4 == 0                   # A: a quarter in both bins
+  b_wins = a_wins | (x > 0.4) & (np.arange(n) % 4 == 1)  # B: and another quarter far off
+  fault = np.zeros(n, bool)
+  fault[1] = True                                  # a fault in one sweep drops it from both
+  base = {c: np.zeros(n) for c in tables.COLUMNS}
+  base.update(episode=np.arange(n), target_x=x, strategy=np.zeros(n, int))
+  for name, wins, faults in (("a", a_wins, fault), ("b", b_wins, np.zeros(n, bool))):
+    tables.write_parquet({**base, "success": wins, "physics_fault": faults},
+                         tmp_path / f"{name}.parquet")
+  out = tmp_path / "p.csv"
+  paired_success.main(paired_success.Args(str(tmp_path / "a.parquet"),
+                                          str(tmp_path / "b.parquet"), bins=2, csv=str(out)))
+  whole, near, far = list(csv.DictReader(open(out)))
+  assert [int(r["n"]) for r in (whole, near, far)] == [199, 99, 100]
+  assert float(near["b_minus_a"]) == 0.0 and float(near["se"]) == 0.0
+  assert float(far["success_a"]) == 0.25 and float(far["success_b"]) == 0.5
+  d = np.r_[np.zeros(99), (np.arange(100) % 4 == 1).astype(float)]  # B - A, episode by episode
+  assert float(whole["b_minus_a"]) == pytest.approx(d.mean(), abs=1e-4)
+  assert float(whole["se"]) == pytest.approx(d.std(ddof=1) / np.sqrt(199), abs=1e-4)
+  # sweeps of other episodes are refused
+  tables.write_parquet({**base, "target_x": x + 0.01, "success": b_wins,
+                        "physics_fault": np.zeros(n, bool)}, tmp_path / "c.parquet")
+  with pytest.raises(SystemExit, match="other episodes"):
+    paired_success.main(paired_success.Args(str(tmp_path / "a.parquet"),
+                                            str(tmp_path / "c.parquet")))
+
+
 def test_plot_curves_draws_each_run_and_refuses_bad_input(tmp_path):
   import numpy as np
   import plot_curves

@@ -351,7 +351,7 @@ def test_presets_start_the_cli_and_a_flag_still_overrides_them(tmp_path):
   args = train.parse_args(base + ["--preset", "sample_efficient", "--n-batches", "8"])
   assert args.agent == SAMPLE_EFFICIENT.replace(n_batches=8)
   assert preset("default", "warp") == GPU_DEFAULTS and GPU_DEFAULTS.critic_layer_norm
-  assert (GPU_DEFAULTS.num_envs, GPU_DEFAULTS.n_batches, GPU_DEFAULTS.batch_size) == \
-      (2048, 1000, 8192)
+  assert (GPU_DEFAULTS.num_envs, GPU_DEFAULTS.n_batches, GPU_DEFAULTS.batch_size,
+          GPU_DEFAULTS.policy_average) == (2048, 1000, 8192, 0.9)
   with pytest.raises(ValueError, match="unknown preset"):
     preset("fastest", "native")

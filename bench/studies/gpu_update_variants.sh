@@ -4,7 +4,8 @@
 # CUDA graphs), at batch 8192 and 32768 (and 256) on a replay filled to capacity, and the
 # older bench's figure on a small corner of the replay.
 #   bash bench/studies/gpu_update_variants.sh      (logs and JSON lines under ${OUT:-bench_out};
-#   BATCHES="8192 32768" for fewer batch sizes)
+#   BATCHES="8192 32768" for fewer batch sizes; FUSION_FLAGS=1: XLA's fusion flags instead, plain
+#   float32 at the start and the end, batch 8192 unless BATCHES says)
 set -uo pipefail
 out="${OUT:-bench_out}"; mkdir -p "$out"
 export PYTHONUNBUFFERED=1 XLA_PYTHON_CLIENT_PREALLOCATE=false
@@ -17,6 +18,16 @@ profile() {  # XLA_FLAGS, then update_profile.py flags: one JSON line tagged wit
     python3 -c "import json,sys; [print(json.dumps({**json.loads(l), 'xla_flags': sys.argv[1]})) for l in sys.stdin if l.startswith('{')]" "$flags" |
     tee -a "$out/variants.jsonl"
 }
+if [[ "${FUSION_FLAGS:-0}" == 1 ]]; then  # XLA's fusion flags alone, float32, plain first
+  for b in ${BATCHES:-8192}; do
+    # (the device's jaxlib knows no --xla_gpu_experimental_enable_triton_softmax_priority_fusion)
+    for f in "" "--xla_gpu_triton_gemm_any=true" "--xla_gpu_enable_cublaslt=true" \
+             "--xla_gpu_unsupported_enable_triton_multi_output_fusion=true" ""; do
+      profile "$f" --batch-size $b --n-batches 200
+    done
+  done
+  exit 0
+fi
 for b in ${BATCHES:-8192 32768 256}; do
   n=$(( b == 256 ? 1000 : 200 ))
   for v in "" "--matmul-dtype bfloat16" "--fused-update" "--update-unroll 4" \
