@@ -174,10 +174,12 @@ PAPER_PRESET = AgentConfig(num_envs=38, n_cycles=50, n_batches=40, batch_size=19
                            buffer_size=19_000_000, target_update_every=0)
 # The best success per env step measured on Wall (2-core CPU study, 2026-12-15, RESULTS.md):
 # 16 envs a cycle and 64 x 256 gradient steps (17 samples per stored transition), a
-# layer-normed critic; the same on any backend (slow per second on a GPU).
+# layer-normed critic; the same on any backend (slow per second on a GPU). Its tests, eval and
+# export run the actor averaged over cycles, as the GPU default's: on Wall at 2M steps (2-core
+# CPU, 2026-12-22, seeds 0 and 1) and on Push the average beat the same run's actor.
 SAMPLE_EFFICIENT = AgentConfig(num_envs=16, num_test_envs=40, n_cycles=20, n_batches=64,
                                batch_size=256, buffer_size=1_000_000, target_update_every=0,
-                               critic_layer_norm=True)
+                               critic_layer_norm=True, policy_average=0.9)
 # The native default since 2026-12-15: the same settings, the best success per minute found on
 # the 2-core CPU too (0.25 over 20,000 episodes at 5.4M steps, about 90 minutes of one core;
 # the earlier defaults, 64 envs x 32 gradient steps: 0.12 at 10M, about 0.15 at 100M).

@@ -17,9 +17,10 @@ REFERENCES = {  # file: the CPUs it was made on
 }
 # python train.py --env push --backend native --num-envs 2 --num-test-envs 2 --n-cycles 2
 #   --n-batches 3 --batch-size 32 --buffer-size 1000 --total-steps 400 --seed 7
-#   --no-critic-layer-norm --out RUN
+#   --no-critic-layer-norm --policy-average 0 --out RUN   (the tests run the actor, as then)
 ARGS = dict(env="push", backend="native", num_envs=2, num_test_envs=2, n_cycles=2, n_batches=3,
-            batch_size=32, buffer_size=1000, total_steps=400, seed=7, critic_layer_norm=False)
+            batch_size=32, buffer_size=1000, total_steps=400, seed=7, critic_layer_norm=False,
+            policy_average=0.0)
 
 
 def test_a_seeded_tiny_run_reproduces_the_reference_metrics(tmp_path):

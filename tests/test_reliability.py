@@ -15,7 +15,7 @@ import pytest
 from agents import checkpoint, her, replay
 from agents.config import AgentConfig
 from agents.rollout import rollout
-from agents.training import DDPGHER
+from agents.training import DDPGHER, averaged_actor
 from mjx_envs.scripted import native_env
 from mjx_envs import reward
 from tiny_runs import tiny_args
@@ -188,10 +188,12 @@ def _trees_equal(a, b) -> bool:
 
 
 def _assert_trained_policy(loaded, trained):
-  """load_policy's (env, Policy, epoch, env steps, verified) hold the trained weights."""
+  """load_policy's (env, Policy, epoch, env steps, verified) hold the trained weights: the
+  policy the run tests (the actor's average, which the native default keeps)."""
   _, policy, _, env_steps, verified = loaded
   assert verified and env_steps == int(trained.env_steps)
-  assert _trees_equal(policy.actor_params, trained.actor_params)
+  assert averaged_actor(trained) is not None
+  assert _trees_equal(policy.actor_params, averaged_actor(trained))
   assert _trees_equal((policy.norm_o, policy.norm_g), (trained.norm_o, trained.norm_g))
 
 
@@ -604,9 +606,8 @@ def test_unverified_weights_refuse_to_load_unless_allowed_and_eval_records_it(tw
 
 
 def _reach_agent():
-  return DDPGHER(native_env("reach"), AgentConfig(num_envs=2, num_test_envs=2, n_cycles=1,
-                                                   n_batches=2, batch_size=128,
-                                                   buffer_size=1000))
+  """The agent of two_epoch_run's settings (its state's structure, for restores)."""
+  return DDPGHER(native_env("reach"), _tiny("unused", batch_size=128).agent)
 
 
 def test_a_checkpoint_rotated_away_while_read_falls_back(two_epoch_run, monkeypatch, capsys):
