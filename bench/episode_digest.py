@@ -35,6 +35,13 @@ class Args:
   """Seed of the subset."""
 
 
+def x_bins(x: np.ndarray, bins: int) -> tuple[np.ndarray, np.ndarray]:
+  """Equal-width bins over the range of x: (the bins + 1 edges, each value's bin index; the
+  largest value falls in the last bin)."""
+  edges = np.linspace(x.min(), x.max(), bins + 1)
+  return edges, np.clip(np.searchsorted(edges, x, side="right") - 1, 0, bins - 1)
+
+
 def by_x_rows(table: dict, bins: int) -> list[dict]:
   """Per bin of target x over the clean episodes: count, success rate (at the last step), the
   share that reached the target at some step (a gap to the success rate is boxes that left
@@ -48,8 +55,7 @@ def by_x_rows(table: dict, bins: int) -> list[dict]:
   crossed = np.asarray(table["crossed_barrier"], bool)[clean]
   if not len(x):
     raise SystemExit("episode_digest: no episode without a physics fault")
-  edges = np.linspace(x.min(), x.max(), bins + 1)
-  which = np.clip(np.searchsorted(edges, x, side="right") - 1, 0, bins - 1)
+  edges, which = x_bins(x, bins)
   rows = []
   for b in range(bins):
     m = which == b

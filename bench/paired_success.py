@@ -18,6 +18,7 @@ import tyro
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from evaluation import tables  # noqa: E402
+from episode_digest import x_bins  # noqa: E402  (beside this file)
 
 
 @dataclasses.dataclass
@@ -53,8 +54,7 @@ def paired_rows(a: dict, b: dict, bins: int) -> list[dict]:
             "se": round(se, 4)}
 
   rows = [row("all", np.ones_like(x, bool))]
-  edges = np.linspace(x.min(), x.max(), bins + 1)
-  which = np.clip(np.searchsorted(edges, x, side="right") - 1, 0, bins - 1)
+  edges, which = x_bins(x, bins)
   rows += [row(f"x {edges[i]:.3f}-{edges[i + 1]:.3f}", which == i) for i in range(bins)
            if (which == i).any()]
   return rows
