@@ -400,8 +400,9 @@ def train(args: TrainArgs, learning: Learning, stop: StopRequest) -> int:
         print(f"time limit of {args.time_limit_s:.0f} s reached", file=sys.stderr)
         time_up = True
     stopped = stop.asked or time_up
-    if stopped and epoch > learning.start_epoch and last_saved != epoch:
-      checkpoint.save(mgr, epoch, ts)
+    if stopped and epoch > learning.start_epoch:
+      if last_saved != epoch:  # a stop right after a scheduled save needs none of its own
+        checkpoint.save(mgr, epoch, ts)
       print(f"checkpointed epoch {epoch} in {run_dir}; continue with --resume", file=sys.stderr)
     elif stopped and epoch == learning.start_epoch:
       print("interrupted before the first epoch ended: nothing new to checkpoint",

@@ -181,7 +181,7 @@ def test_train_bad_arguments_give_one_line(tmp_path, capsys):
   assert "--init-from: no checkpoints in" in err[6]
 
 
-def test_time_limit_stops_with_a_checkpoint_and_env_set_is_kept(tmp_path):
+def test_time_limit_stops_with_a_checkpoint_and_env_set_is_kept(tmp_path, capsys):
   import json
   import train
   from agents import checkpoint
@@ -191,6 +191,8 @@ def test_time_limit_stops_with_a_checkpoint_and_env_set_is_kept(tmp_path):
                     env_set=("n_substeps=8", "integrator=implicitfast"))
   assert train.main(args) == 0
   assert len(_rows(run)) == 1 and checkpoint.latest_epoch(run) == 1
+  # the stop names its checkpoint also where the epoch's scheduled save wrote it
+  assert f"checkpointed epoch 1 in {run}; continue with --resume" in capsys.readouterr().err
   saved = json.loads((run / "config.json").read_text())
   assert saved["env_set"] == ["n_substeps=8", "integrator=implicitfast"]
 
