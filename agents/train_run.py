@@ -331,8 +331,12 @@ def compile_epoch(learning: Learning, stop: StopRequest):
   t0 = time.perf_counter()
   epoch_fn = in_worker(lambda: learning.agent.jit_epoch(like=learning.ts)
                        .lower(learning.ts).compile(), stop=stop)
+  t1 = time.perf_counter()
   learning.env.physics.build_kernels()  # warp's kernels, built at first launch
-  return epoch_fn, time.perf_counter() - t0
+  t2 = time.perf_counter()
+  if learning.env.physics.name == "warp":
+    print(f"XLA compile {t1 - t0:.1f} s, warp's kernels {t2 - t1:.1f} s", file=sys.stderr)
+  return epoch_fn, t2 - t0
 
 
 def start_record(learning: Learning, log, compile_s: float) -> float:

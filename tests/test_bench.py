@@ -11,6 +11,7 @@ import pytest
 import compile_epoch
 import env_throughput
 import train_throughput
+import warp_kernel_build
 from agents.config import AgentConfig
 
 
@@ -276,3 +277,20 @@ def test_scripted_pick_and_place_reaches_every_target_and_refuses_a_boxless_env(
   assert done.returncode == 1
   assert done.stderr.strip().splitlines() == [
       "scripted_pick_and_place.py: error: env 'reach' has no box to pick"]
+
+
+def test_warp_kernel_build_alternates_cold_builds_and_reports_the_ratio(monkeypatch, capsys):
+  # the builds themselves take minutes each (a fresh kernel cache): replaced by their times
+  times = iter([12.0, 4.0, 10.0, 6.0])
+  calls = []
+  monkeypatch.setattr(warp_kernel_build, "cold_build",
+                      lambda env, mode: calls.append((env, mode)) or
+                      {"mode": mode, "build_s": next(times)})
+  warp_kernel_build.main(warp_kernel_build.Args(env="ditch", repeats=2, json=True))
+  out = json.loads(capsys.readouterr().out)
+  assert calls == [("ditch", "launch"), ("ditch", "preload")] * 2
+  assert out["mean_s"] == {"launch": 11.0, "preload": 5.0} and out["launch_over_preload"] == 2.2
+  with pytest.raises(SystemExit, match="--repeats must be >= 1"):
+    warp_kernel_build.main(warp_kernel_build.Args(repeats=0))
+  with pytest.raises(SystemExit, match="unknown mode 'fast'"):
+    warp_kernel_build.main(warp_kernel_build.Args(one="fast"))

@@ -106,3 +106,20 @@ def test_warp_refuses_a_batch_larger_than_its_contact_pool(warp_env):
     jax.jit(jax.vmap(warp_env.reset))(keys)
   with pytest.raises(ValueError, match="max_envs"):
     mjx_envs.make("wall", backend="warp")
+
+
+
+def test_the_preload_builds_every_module_the_steps_launch(warp_env):
+  import warp
+  from warp._src.context import user_modules
+  from mjx_envs.backends import mjx_backend
+  cpu = warp.get_device("cpu")
+  preloaded = {m.name for m in mjx_backend.scene_warp_modules(warp_env.mj_model, cpu)}
+  assert len(preloaded) > 20
+  # the fixture's build (the preload, then a reset and step) and this file's episodes loaded
+  # these on warp's CPU device: beyond the preload only MJX's own call module, so a first
+  # launch built nothing one at a time
+  loaded = {name for name, m in user_modules.items()
+            if any(variant[0] == cpu.context for variant in m.execs)}
+  assert preloaded <= loaded
+  assert loaded - preloaded == {"mujoco.mjx.warp.ffi"}, loaded - preloaded

@@ -10,6 +10,8 @@ envs at construction.
 
 from __future__ import annotations
 
+import os
+
 import jax
 import jax.numpy as jnp
 import mujoco
@@ -32,6 +34,7 @@ class MjxPhysics:
     self._check_batch = lambda x: x
     if backend == "warp":
       self.model, self._data0 = _warp_model_and_data(mj_model, max_envs)
+      self._mj_model = mj_model  # for the kernels' parallel build (build_kernels)
       self._check_batch = _batch_at_most(max_envs)
     else:
       self.model = mjx.put_model(mj_model, impl="jax")
@@ -69,15 +72,82 @@ class MjxPhysics:
     """A non-finite state: NaN propagates through every later substep of this env."""
     return ~(jnp.isfinite(d.qpos).all() & jnp.isfinite(d.qvel).all())
 
-  def build_kernels(self) -> None:
+  def build_kernels(self, preload: bool = True) -> None:
     """Warp builds its CUDA kernels (or loads them from its cache) at their first launch, not
     when XLA compiles the program around them: one env's reset and step here launch them all,
-    so that a timing after this is of the steps alone."""
+    so that a timing after this is of the steps alone. The modules they lie in are built
+    first, all host cores at a time (a first launch builds one module at a time; preload=False
+    leaves that to the launches, for bench/warp_kernel_build.py)."""
     if self.name != "warp":
       return
+    if preload:
+      preload_warp_kernels(self._mj_model, _warp_device())
     ctrl, mocap = jnp.zeros_like(self._data0.ctrl), jnp.zeros(3, jnp.float32)
     run = jax.jit(lambda q: self.step(self.reset(q, mocap, ctrl), ctrl, mocap))
     jax.block_until_ready(run(self._data0.qpos).qpos)
+
+
+def _warn_overflow() -> int:
+  """Warp's overflow warnings: of overflowing pools, not of the solver's deliberately few
+  iterations. Part of some kernels' identity, so the preload builds with the same value."""
+  from mujoco.mjx.third_party.mujoco_warp import OverflowType
+  return int(OverflowType.ALL & ~OverflowType.ITERATIONS & ~OverflowType.LS_ITERATIONS)
+
+
+def _warp_device():
+  """The warp device MJX's calls run on: the first GPU, or warp's CPU device."""
+  import warp
+  return warp.get_cuda_device(0) if jax.devices()[0].platform == "gpu" else warp.get_device("cpu")
+
+
+def launched_warp_modules(step) -> list:
+  """The warp modules whose kernels `step()` launches (with a non-empty launch grid), found
+  without running any: warp's launches are recorded instead, and each graph-captured loop
+  or branch body is called once."""
+  import warp
+  modules = {}
+
+  def record(kernel, dim=None, *args, **kwargs):
+    if int(np.prod(np.atleast_1d(dim if dim is not None else 1))) > 0:
+      modules[kernel.module.name] = kernel.module
+
+  def each_body_once(condition, *bodies, stream=None, while_body=None, on_true=None,
+                     on_false=None, **kwargs):
+    for body in (*bodies, while_body, on_true, on_false):
+      if callable(body):
+        body(**kwargs)
+
+  saved = warp.launch, warp.launch_tiled, warp.capture_while, warp.capture_if
+  warp.launch = warp.launch_tiled = record
+  warp.capture_while = warp.capture_if = each_body_once
+  try:
+    step()
+  finally:
+    warp.launch, warp.launch_tiled, warp.capture_while, warp.capture_if = saved
+  return list(modules.values())
+
+
+def scene_warp_modules(mj_model: mujoco.MjModel, device) -> list:
+  """The warp modules of the kernels that one MuJoCo Warp forward and step of mj_model
+  launch on `device` (launching none)."""
+  import warp
+  from mujoco.mjx.third_party import mujoco_warp as mjw
+  with warp.ScopedDevice(device):
+    m = mjw.put_model(mj_model)
+    m.opt.warn_overflow = _warn_overflow()
+    d = mjw.make_data(mj_model, nworld=1, nconmax=WARP_CONTACTS_PER_ENV,
+                      njmax=WARP_ROWS_PER_ENV)
+    return launched_warp_modules(lambda: (mjw.forward(m, d), mjw.step(m, d)))
+
+
+def preload_warp_kernels(mj_model: mujoco.MjModel, device, max_workers: int | None = None) -> int:
+  """Builds (or loads from warp's cache) the scene's warp modules on `device`, max_workers
+  (default: all host cores) at a time; returns how many. At their first launch warp builds
+  them one at a time: on a fresh H100 about 80 s of a 105 s training compile (BENCHMARKS.md)."""
+  import warp
+  modules = scene_warp_modules(mj_model, device)
+  warp.force_load(device=device, modules=modules, max_workers=max_workers or os.cpu_count() or 1)
+  return len(modules)
 
 
 def release_mismatch(mujoco_version: str, mjx_version: str) -> str | None:
@@ -104,13 +174,10 @@ def _warp_model_and_data(mj_model: mujoco.MjModel, max_envs: int):
   mismatch = release_mismatch(mujoco.__version__, importlib.metadata.version("mujoco-mjx"))
   if mismatch:
     raise ValueError(mismatch)
-  from mujoco.mjx.third_party.mujoco_warp import OverflowType
   warp.config.quiet = True  # no start-up banner or kernel-load lines on stdout (JSON output)
   warp.config.log_level = warp.LOG_WARNING
   model = mjx.put_model(mj_model, impl="warp")
-  # warn of overflowing pools, not of the solver's deliberately few iterations
-  warn = OverflowType.ALL & ~OverflowType.ITERATIONS & ~OverflowType.LS_ITERATIONS
-  model = model.tree_replace({"opt._impl.warn_overflow": int(warn)})
+  model = model.tree_replace({"opt._impl.warn_overflow": _warn_overflow()})
   data = mjx.make_data(mj_model, impl="warp", naconmax=max_envs * WARP_CONTACTS_PER_ENV,
                        njmax=WARP_ROWS_PER_ENV)
   return model, data
