@@ -66,7 +66,8 @@ def main(args: Args) -> None:
     for mode in MODES:
       rows.append(cold_build(args.env, mode))
       print(f"{mode}: cold build in {rows[-1]['build_s']:.1f} s", file=sys.stderr)
-  means = {m: sum(r["build_s"] for r in rows if r["mode"] == m) / args.repeats for m in MODES}
+  means = {m: round(sum(r["build_s"] for r in rows if r["mode"] == m) / args.repeats, 2)
+           for m in MODES}
   result = {"env": args.env, "builds": rows, "mean_s": means,
             "launch_over_preload": round(means["launch"] / means["preload"], 2)}
   if args.json:

@@ -114,7 +114,7 @@ def test_the_preload_builds_every_module_the_steps_launch(warp_env):
   from warp._src.context import user_modules
   from mjx_envs.backends import mjx_backend
   cpu = warp.get_device("cpu")
-  preloaded = {m.name for m in mjx_backend.scene_warp_modules(warp_env.mj_model, cpu)}
+  preloaded = {m.name for m, _ in mjx_backend.scene_warp_variants(warp_env.mj_model, cpu)}
   assert len(preloaded) > 20
   # the fixture's build (the preload, then a reset and step) and this file's episodes loaded
   # these on warp's CPU device: beyond the preload only MJX's own call module, so a first

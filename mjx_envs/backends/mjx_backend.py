@@ -10,6 +10,7 @@ envs at construction.
 
 from __future__ import annotations
 
+import concurrent.futures
 import os
 
 import jax
@@ -100,16 +101,16 @@ def _warp_device():
   return warp.get_cuda_device(0) if jax.devices()[0].platform == "gpu" else warp.get_device("cpu")
 
 
-def launched_warp_modules(step) -> list:
-  """The warp modules whose kernels `step()` launches (with a non-empty launch grid), found
-  without running any: warp's launches are recorded instead, and each graph-captured loop
-  or branch body is called once."""
+def launched_warp_variants(step) -> list:
+  """The (warp module, block_dim) pairs whose kernels `step()` launches with a non-empty
+  grid (block_dim None: the module's default), found without running any: warp's launches
+  are recorded instead, and each graph-captured loop or branch body is called once."""
   import warp
-  modules = {}
+  variants = {}
 
-  def record(kernel, dim=None, *args, **kwargs):
+  def record(kernel, dim=None, *args, block_dim=None, **kwargs):
     if int(np.prod(np.atleast_1d(dim if dim is not None else 1))) > 0:
-      modules[kernel.module.name] = kernel.module
+      variants[(kernel.module.name, block_dim)] = (kernel.module, block_dim)
 
   def each_body_once(condition, *bodies, stream=None, while_body=None, on_true=None,
                      on_false=None, **kwargs):
@@ -124,12 +125,12 @@ def launched_warp_modules(step) -> list:
     step()
   finally:
     warp.launch, warp.launch_tiled, warp.capture_while, warp.capture_if = saved
-  return list(modules.values())
+  return list(variants.values())
 
 
-def scene_warp_modules(mj_model: mujoco.MjModel, device) -> list:
-  """The warp modules of the kernels that one MuJoCo Warp forward and step of mj_model
-  launch on `device` (launching none)."""
+def scene_warp_variants(mj_model: mujoco.MjModel, device) -> list:
+  """The (module, block_dim) pairs of the kernels that one MuJoCo Warp forward and step of
+  mj_model launch on `device` (launching none)."""
   import warp
   from mujoco.mjx.third_party import mujoco_warp as mjw
   with warp.ScopedDevice(device):
@@ -137,17 +138,24 @@ def scene_warp_modules(mj_model: mujoco.MjModel, device) -> list:
     m.opt.warn_overflow = _warn_overflow()
     d = mjw.make_data(mj_model, nworld=1, nconmax=WARP_CONTACTS_PER_ENV,
                       njmax=WARP_ROWS_PER_ENV)
-    return launched_warp_modules(lambda: (mjw.forward(m, d), mjw.step(m, d)))
+    return launched_warp_variants(lambda: (mjw.forward(m, d), mjw.step(m, d)))
 
 
 def preload_warp_kernels(mj_model: mujoco.MjModel, device, max_workers: int | None = None) -> int:
-  """Builds (or loads from warp's cache) the scene's warp modules on `device`, max_workers
-  (default: all host cores) at a time; returns how many. At their first launch warp builds
-  them one at a time: on a fresh H100 about 80 s of a 105 s training compile (BENCHMARKS.md)."""
+  """Builds (or loads from warp's cache) the scene's warp modules on `device`, each at the
+  block_dim it is launched with, max_workers (default: all host cores) at a time; returns how
+  many. At their first launch warp builds them one at a time: on a fresh H100 about 80 s of a
+  105 s training compile (BENCHMARKS.md)."""
   import warp
-  modules = scene_warp_modules(mj_model, device)
-  warp.force_load(device=device, modules=modules, max_workers=max_workers or os.cpu_count() or 1)
-  return len(modules)
+  variants = scene_warp_variants(mj_model, device)
+
+  def build(variant):
+    module, block_dim = variant
+    warp.force_load(device=device, modules=[module], block_dim=block_dim, max_workers=0)
+
+  with concurrent.futures.ThreadPoolExecutor(max_workers or os.cpu_count() or 1) as pool:
+    list(pool.map(build, variants))
+  return len(variants)
 
 
 def release_mismatch(mujoco_version: str, mjx_version: str) -> str | None:
