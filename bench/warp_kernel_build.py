@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import os
 import subprocess
 import sys
 import tempfile
@@ -17,6 +18,9 @@ import time
 from pathlib import Path
 
 import tyro
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+import mjx_envs  # noqa: E402
 
 MODES = ("launch", "preload")
 
@@ -34,8 +38,6 @@ class Args:
 
 
 def build_once(env_name: str, mode: str) -> dict:
-  import jax  # noqa: F401  (jax before warp: MJX's warp calls register on import)
-  import mjx_envs
   env = mjx_envs.make(env_name, backend="warp", max_envs=1)
   t0 = time.perf_counter()
   env.physics.build_kernels(preload=(mode == "preload"))
@@ -46,7 +48,7 @@ def cold_build(env_name: str, mode: str) -> dict:
   with tempfile.TemporaryDirectory(prefix="warp_cache_") as cache:
     out = subprocess.run(
         [sys.executable, __file__, "--env", env_name, "--one", mode],
-        env={**__import__("os").environ, "WARP_CACHE_PATH": cache},
+        env={**os.environ, "WARP_CACHE_PATH": cache},
         capture_output=True, text=True, check=False)
   if out.returncode != 0:
     raise SystemExit(f"warp_kernel_build.py: the {mode} build failed:\n{out.stderr[-2000:]}")
@@ -54,6 +56,9 @@ def cold_build(env_name: str, mode: str) -> dict:
 
 
 def main(args: Args) -> None:
+  if args.env not in mjx_envs.names():
+    raise SystemExit(f"warp_kernel_build.py: unknown env {args.env!r}; valid: "
+                     f"{', '.join(mjx_envs.names())}")
   if args.one:
     if args.one not in MODES:
       raise SystemExit(f"warp_kernel_build.py: unknown mode {args.one!r}; valid: {MODES}")
@@ -62,7 +67,7 @@ def main(args: Args) -> None:
   if args.repeats < 1:
     raise SystemExit(f"warp_kernel_build.py: --repeats must be >= 1, got {args.repeats}")
   rows = []
-  for i in range(args.repeats):
+  for _ in range(args.repeats):
     for mode in MODES:
       rows.append(cold_build(args.env, mode))
       print(f"{mode}: cold build in {rows[-1]['build_s']:.1f} s", file=sys.stderr)

@@ -294,3 +294,5 @@ def test_warp_kernel_build_alternates_cold_builds_and_reports_the_ratio(monkeypa
     warp_kernel_build.main(warp_kernel_build.Args(repeats=0))
   with pytest.raises(SystemExit, match="unknown mode 'fast'"):
     warp_kernel_build.main(warp_kernel_build.Args(one="fast"))
+  with pytest.raises(SystemExit, match="unknown env 'wal'; valid: .*wall"):
+    warp_kernel_build.main(warp_kernel_build.Args(env="wal"))

@@ -108,7 +108,6 @@ def test_warp_refuses_a_batch_larger_than_its_contact_pool(warp_env):
     mjx_envs.make("wall", backend="warp")
 
 
-
 def test_the_preload_builds_every_module_the_steps_launch(warp_env):
   import warp
   from warp._src.context import user_modules
