@@ -42,6 +42,8 @@ class Args:
   """Evaluations over the run (each one point of the curve)."""
   test_episodes: int = 100
   """Episodes per evaluation (success at the final step)."""
+  hidden: tuple[int, ...] = (256, 256, 256)
+  """Hidden layer widths of PPO's policy and value networks."""
   seed: int = 0
   json: bool = False
   """Print one JSON object."""
@@ -76,19 +78,21 @@ def main(args: Args) -> dict:
                   "success": round(ok, 4)})
     print(f"  {n:,} steps  success {ok:.3f}", file=sys.stderr)
 
-  ppo.train(BraxGoalEnv(env), num_timesteps=args.steps, episode_length=env.episode_length,
-            wrap_env_fn=wrap_for_training, num_envs=args.num_envs, batch_size=args.num_envs,
-            num_minibatches=8, unroll_length=10, num_updates_per_batch=4,
-            num_evals=args.num_evals, num_eval_envs=args.num_envs, normalize_observations=True,
-            seed=args.seed, learning_rate=3e-4, entropy_cost=1e-2, discounting=0.98,
-            network_factory=functools.partial(ppo_networks.make_ppo_networks,
-                                              policy_hidden_layer_sizes=(256, 256, 256),
-                                              value_hidden_layer_sizes=(256, 256, 256)),
-            policy_params_fn=policy_params_fn)
+  _, _, metrics = ppo.train(
+      BraxGoalEnv(env), num_timesteps=args.steps, episode_length=env.episode_length,
+      wrap_env_fn=wrap_for_training, num_envs=args.num_envs, batch_size=args.num_envs,
+      num_minibatches=8, unroll_length=10, num_updates_per_batch=4, num_evals=args.num_evals,
+      num_eval_envs=args.num_envs, normalize_observations=True, seed=args.seed,
+      learning_rate=3e-4, entropy_cost=1e-2, discounting=0.98,
+      network_factory=functools.partial(ppo_networks.make_ppo_networks,
+                                        policy_hidden_layer_sizes=args.hidden,
+                                        value_hidden_layer_sizes=args.hidden),
+      policy_params_fn=policy_params_fn)
   wall = time.perf_counter() - t0
   return {"env": args.env, "backend": env.backend, "device": jax.devices()[0].device_kind,
           "steps": args.steps, "wall_s": round(wall, 1),
-          "env_steps_per_s": round(args.steps / wall, 1), "curve": curve}
+          "env_steps_per_s": round(args.steps / wall, 1), "curve": curve,
+          "brax_metrics": {k: float(v) for k, v in metrics.items()}}  # brax's last evaluation
 
 
 if __name__ == "__main__":

@@ -1,9 +1,11 @@
 """Run by tests/test_multidevice.py in a process that simulates 4 CPU devices: tiny training
-runs on 4 and on 1 device, a 4-device checkpoint resumed on 1, eval sweeps on 4 and 1, and
-the learner's profile (bench/update_profile.py) on the 4-device mesh. Prints JSON."""
+runs on 4 and on 1 device, a 4-device checkpoint resumed on 1 for a third epoch, eval sweeps
+on 4 and 1, and the learner's profile (bench/update_profile.py) on the 4-device mesh. Prints
+JSON."""
 
 import csv
 import json
+import shutil
 import sys
 from pathlib import Path
 
@@ -35,9 +37,10 @@ def rows(out):
             for r in csv.DictReader(f)]
 
 
-codes = [train.main(args("four", 4)), train.main(args("one", 1)),
-         train.main(args("cut", 4, total_steps=200)),
-         train.main(args("cut", 1, resume=True))]
+# "cut": a copy of the 4-device run, resumed on one device for a third epoch, against "one"
+codes = [train.main(args("four", 4)), train.main(args("one", 1, total_steps=600))]
+shutil.copytree(root / "four", root / "cut")
+codes.append(train.main(args("cut", 1, total_steps=600, resume=True)))
 sweeps = {}
 for n in (4, 1):
   codes.append(evaluate.main([str(root / "one"), "--episodes", "40", "--record-steps", "8",

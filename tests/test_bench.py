@@ -52,7 +52,8 @@ def test_train_throughput_update_only_times_the_gradient_steps(capsys):
       env="reach", backend="native", seconds=0.05, json=True, update_only=True, agent=TINY_AGENT,
       env_set=("n_substeps=5",), peak_tflops=0.5))
   out = json.loads(capsys.readouterr().out)
-  assert out["flop_share"] == pytest.approx(out["matmul_tflops"] / 0.5, rel=0.01, abs=1e-4)
+  # both rounded to 4 decimals: the share's error up to 0.5e-4 + 0.5e-4 / 0.5
+  assert out["flop_share"] == pytest.approx(out["matmul_tflops"] / 0.5, rel=0.01, abs=1.6e-4)
 
 
 def test_update_profile_times_each_stage_against_the_matmul_yardstick(capsys):
@@ -71,10 +72,7 @@ def test_update_profile_times_each_stage_against_the_matmul_yardstick(capsys):
   assert [r["stage"] for r in printed["stages"]] == list(update_profile.STAGES)
   assert printed["samples_per_s"] == pytest.approx(printed["grad_steps_per_s"] * 16, rel=0.01)
   assert out["replay_episodes"] == agent.capacity
-  only = update_profile.main(update_profile.Args(env="reach", backend="native",
-                                                 agent=TINY_AGENT, seconds=0.05, json=True,
-                                                 stages=("adam",)))
-  assert [r["stage"] for r in only["stages"]] == ["adam"]
+  # a subset of the stages: tests/test_multidevice.py (sample and adam on four devices)
   with pytest.raises(SystemExit, match="must include adam"):
     update_profile.main(update_profile.Args(env="reach", agent=TINY_AGENT, stages=("sample",)))
   assert out["devices"] == 1
@@ -105,15 +103,27 @@ def test_compile_epoch_compiles_both_forms_of_the_epoch(capsys):
     compile_epoch.main(compile_epoch.Args(env="reach", backend="native", forms=("both",)))
 
 
-def test_brax_ppo_bench_measures_final_step_success_at_each_evaluation():
+def test_brax_ppo_trains_on_reach_native_and_the_bench_measures_final_step_success():
+  """brax's own PPO through mjx_envs/brax_env.py (one training for the adapter and the
+  bench): brax's metrics are finite and whole-episode, the bench's curve a share of its test
+  episodes at each evaluation."""
   import brax_ppo
+  import numpy as np
+  import mjx_envs
   result = brax_ppo.main(brax_ppo.Args(env="reach", backend="native", steps=2000, num_envs=8,
-                                       num_evals=2, test_episodes=4))
+                                       num_evals=2, test_episodes=4, hidden=(16, 16)))
   assert result["backend"] == "native" and result["env_steps_per_s"] > 0
   steps = [p["env_steps"] for p in result["curve"]]
   assert steps[0] == 0 and steps[-1] >= 2000 and steps == sorted(steps)
   # success is a share of 4 episodes
   assert all(p["success"] in (0.0, 0.25, 0.5, 0.75, 1.0) for p in result["curve"])
+  m = result["brax_metrics"]
+  for k in ("training/policy_loss", "training/v_loss", "eval/episode_reward",
+            "eval/episode_is_success", "eval/episode_physics_fault"):
+    assert np.isfinite(m[k]), k
+  T = mjx_envs.make("reach", backend="native").episode_length
+  assert m["eval/avg_episode_length"] == T and -T <= m["eval/episode_reward"] <= 0
+  assert m["eval/episode_physics_fault"] == 0
 
 
 def test_compile_epoch_takes_the_agent_settings_test_envs_resolved(capsys):

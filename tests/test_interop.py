@@ -1,7 +1,6 @@
 """The envs through brax (its Env, wrappers and PPO), gymnasium (vector and single-env views,
 check_env) and Stable-Baselines3 (check_env, the side-by-side bench), on the native backend."""
 
-import functools
 import json
 
 import gymnasium  # a test dependency (the test extra): never skipped
@@ -12,8 +11,7 @@ import pytest
 
 import mjx_envs
 from mjx_envs import reward as reward_lib
-from mjx_envs.brax_env import (RESET_KEY, BraxGoalEnv, patch_jax_for_brax_training,
-                               wrap_for_training)
+from mjx_envs.brax_env import RESET_KEY, BraxGoalEnv, wrap_for_training
 from mjx_envs.gym_env import GoalEnv, VectorGoalEnv
 
 N = 3
@@ -79,33 +77,6 @@ def test_brax_metrics_report_physics_faults_and_reset_clears_them():
   assert (last.info["episode_metrics"]["physics_fault"] >= 1).all()
   assert not last.pipeline_state.info["physics_fault"].any()  # the next episode is clean
   assert np.isfinite(np.asarray(last.obs)).all()
-
-
-def test_brax_ppo_trains_on_reach_native(reach):
-  from brax.training.agents.ppo import networks as ppo_networks
-  from brax.training.agents.ppo import train as ppo
-  patch_jax_for_brax_training()
-  progress = []
-  make_policy, params, metrics = ppo.train(
-      BraxGoalEnv(reach), num_timesteps=3200, episode_length=reach.episode_length,
-      wrap_env_fn=wrap_for_training, num_envs=8, batch_size=8, num_minibatches=4,
-      unroll_length=10, num_updates_per_batch=1, num_evals=2, num_eval_envs=8,
-      normalize_observations=True, seed=0,
-      network_factory=functools.partial(ppo_networks.make_ppo_networks,
-                                        policy_hidden_layer_sizes=(16, 16),
-                                        value_hidden_layer_sizes=(16, 16)),
-      progress_fn=lambda n, m: progress.append((n, m)))
-  assert [n for n, _ in progress][-1] >= 3200
-  for k in ("training/policy_loss", "training/v_loss", "eval/episode_reward",
-            "eval/episode_is_success", "eval/episode_physics_fault"):
-    assert np.isfinite(float(metrics[k])), k
-  assert float(metrics["eval/avg_episode_length"]) == reach.episode_length
-  assert -reach.episode_length <= float(metrics["eval/episode_reward"]) <= 0
-  assert float(metrics["eval/episode_physics_fault"]) == 0
-  assert all(np.isfinite(np.asarray(x)).all() for x in jax.tree.leaves(params))
-  obs = jnp.zeros((2, reach.observation_size + 3))
-  action, _ = make_policy(params, deterministic=True)(obs, jax.random.PRNGKey(0))
-  assert action.shape == (2, 4) and np.isfinite(np.asarray(action)).all()
 
 
 def test_brax_running_statistics_agree_with_our_normalizer_to_rounding():

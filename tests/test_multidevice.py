@@ -31,13 +31,13 @@ def _close(a, b, tol=1e-3):
 
 
 def test_four_devices_give_the_metrics_of_one(runs):
-  assert runs["codes"] == [0] * 6
-  assert len(runs["four"]) == 2
-  _close(runs["four"], runs["one"])
+  assert runs["codes"] == [0] * 5
+  assert len(runs["four"]) == 2 and len(runs["one"]) == 3
+  _close(runs["four"], runs["one"][:2])
 
 
 def test_a_four_device_checkpoint_resumes_on_one(runs):
-  _close(runs["cut"], runs["one"])
+  _close(runs["cut"], runs["one"])  # its first two epochs the 4-device run's, the third resumed
 
 
 def test_an_eval_sweep_sharded_over_four_devices_equals_one(runs):
