@@ -62,6 +62,9 @@ def final_step_success(env, policy, key, n: int) -> float:
 
 
 def main(args: Args) -> dict:
+  if not args.hidden or min(args.hidden) < 1:
+    raise SystemExit(f"brax_ppo.py: --hidden must be one or more layer widths >= 1, got "
+                     f"{args.hidden}")
   from brax.training.agents.ppo import networks as ppo_networks
   from brax.training.agents.ppo import train as ppo
   patch_jax_for_brax_training()
