@@ -332,9 +332,9 @@ def compile_epoch(learning: Learning, stop: StopRequest):
   epoch_fn = in_worker(lambda: learning.agent.jit_epoch(like=learning.ts)
                        .lower(learning.ts).compile(), stop=stop)
   t1 = time.perf_counter()
-  learning.env.physics.build_kernels()  # warp's kernels, built at first launch
+  built = learning.env.physics.build_kernels()  # warp's kernels, built at first launch
   t2 = time.perf_counter()
-  if learning.env.physics.name == "warp":
+  if built:
     print(f"XLA compile {t1 - t0:.1f} s, warp's kernels {t2 - t1:.1f} s", file=sys.stderr)
   return epoch_fn, t2 - t0
 

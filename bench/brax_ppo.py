@@ -81,7 +81,7 @@ def main(args: Args) -> dict:
                   "success": round(ok, 4)})
     print(f"  {n:,} steps  success {ok:.3f}", file=sys.stderr)
 
-  _, _, metrics = ppo.train(
+  _, params, metrics = ppo.train(
       BraxGoalEnv(env), num_timesteps=args.steps, episode_length=env.episode_length,
       wrap_env_fn=wrap_for_training, num_envs=args.num_envs, batch_size=args.num_envs,
       num_minibatches=8, unroll_length=10, num_updates_per_batch=4, num_evals=args.num_evals,
@@ -95,7 +95,8 @@ def main(args: Args) -> dict:
   return {"env": args.env, "backend": env.backend, "device": jax.devices()[0].device_kind,
           "steps": args.steps, "wall_s": round(wall, 1),
           "env_steps_per_s": round(args.steps / wall, 1), "curve": curve,
-          "brax_metrics": {k: float(v) for k, v in metrics.items()}}  # brax's last evaluation
+          "brax_metrics": {k: float(v) for k, v in metrics.items()},  # brax's last evaluation
+          "params_finite": all(bool(jnp.isfinite(x).all()) for x in jax.tree.leaves(params))}
 
 
 if __name__ == "__main__":

@@ -124,6 +124,7 @@ def test_brax_ppo_trains_on_reach_native_and_the_bench_measures_final_step_succe
   T = mjx_envs.make("reach", backend="native").episode_length
   assert m["eval/avg_episode_length"] == T and -T <= m["eval/episode_reward"] <= 0
   assert m["eval/episode_physics_fault"] == 0
+  assert result["params_finite"] is True  # the normaliser's, policy's and value's final weights
   with pytest.raises(SystemExit, match="--hidden must be one or more layer widths >= 1"):
     brax_ppo.main(brax_ppo.Args(hidden=(16, 0)))
 

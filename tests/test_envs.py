@@ -38,6 +38,7 @@ def test_every_env_resets_and_steps_jitted_and_vmapped(name):
   goal = np.asarray(obs["desired_goal"])
   assert (goal[:, :2] >= np.asarray(low) - 1e-6).all() and (goal[:, :2] <= np.asarray(high) + 1e-6).all()
   assert env.goal_size == 3 and env.action_size == 4
+  assert env.physics.build_kernels() is False  # native MuJoCo builds nothing at first launch
   assert env.episode_length == (50 if name in ("reach", "push", "slide", "pick_and_place") else 60)
 
 

@@ -39,6 +39,7 @@ def _native_rollout(keys):
 def test_mjx_reset_and_step_shapes(mjx_fns):
   env, reset, step = mjx_fns
   assert env.backend == "mjx"
+  assert env.physics.build_kernels() is False  # MJX's JAX pipeline has no kernels of its own
   state = reset(jax.random.split(jax.random.PRNGKey(0), N_ENVS))
   state = step(state, jnp.zeros((N_ENVS, 4)))
   assert state.obs["observation"].shape == (N_ENVS, 25)

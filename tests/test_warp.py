@@ -52,7 +52,7 @@ def test_warp_needs_mujoco_and_mjx_of_one_release(monkeypatch):
 @pytest.fixture(scope="module")
 def warp_env():
   env = mjx_envs.make("wall", backend="warp", max_envs=N_ENVS)
-  env.physics.build_kernels()  # as eval.py and train.py do before their timings
+  assert env.physics.build_kernels() is True  # as eval.py and train.py do before their timings
   return env
 
 

@@ -5,7 +5,9 @@
 # older bench's figure on a small corner of the replay.
 #   bash bench/studies/gpu_update_variants.sh      (logs and JSON lines under ${OUT:-bench_out};
 #   BATCHES="8192 32768" for fewer batch sizes; FUSION_FLAGS=1: XLA's fusion flags instead, plain
-#   float32 at the start and the end, batch 8192 unless BATCHES says)
+#   float32 at the start and the end, batch 8192 unless BATCHES says; BOUNDS=1: what bounds the
+#   step, the same float32 step without the critic's layer norm and at hidden widths 128 and 512,
+#   batch 8192 unless BATCHES says)
 set -uo pipefail
 out="${OUT:-bench_out}"; mkdir -p "$out"
 export PYTHONUNBUFFERED=1 XLA_PYTHON_CLIENT_PREALLOCATE=false
@@ -24,6 +26,16 @@ if [[ "${FUSION_FLAGS:-0}" == 1 ]]; then  # XLA's fusion flags alone, float32, p
     for f in "" "--xla_gpu_triton_gemm_any=true" "--xla_gpu_enable_cublaslt=true" \
              "--xla_gpu_unsupported_enable_triton_multi_output_fusion=true" ""; do
       profile "$f" --batch-size $b --n-batches 200
+    done
+  done
+  exit 0
+fi
+if [[ "${BOUNDS:-0}" == 1 ]]; then  # a step bound by its products scales as width^2, by
+  # its elementwise passes over the activations as width; the layer norm's share of the step
+  for b in ${BATCHES:-8192}; do
+    for v in "" "--no-critic-layer-norm" "--hidden 128 128 128" "--hidden 512 512 512" \
+             "--hidden 128 128 128 --no-critic-layer-norm"; do
+      profile "" --batch-size $b --n-batches 200 $v
     done
   done
   exit 0

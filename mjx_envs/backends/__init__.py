@@ -3,11 +3,11 @@ MuJoCo threads.
 
 All expose `reset(qpos, mocap_pos, ctrl) -> data`, `step(data, ctrl, mocap_pos) -> data` and
 `sensordata(data)`, pure functions of arrays for one env that work under jit and vmap, and
-`build_kernels()`, which builds what a backend compiles at first launch (warp's kernels). After a
-step, sensordata describes the state at the start of the last substep, as mj_step leaves it.
-`fault(data)` says whether an env's physics blew up (non-finite state, or native MuJoCo's reset
-for instability), `poison(data, where)` makes it blow up (fault-injection tests), and
-`qpos_qvel(data)` gives the state as MuJoCo's qpos and qvel.
+`build_kernels()`, which builds what a backend compiles at first launch (warp's kernels) and says
+whether there was any. After a step, sensordata describes the state at the start of the last
+substep, as mj_step leaves it. `fault(data)` says whether an env's physics blew up (non-finite
+state, or native MuJoCo's reset for instability), `poison(data, where)` makes it blow up
+(fault-injection tests), and `qpos_qvel(data)` gives the state as MuJoCo's qpos and qvel.
 """
 
 from __future__ import annotations

@@ -73,19 +73,20 @@ class MjxPhysics:
     """A non-finite state: NaN propagates through every later substep of this env."""
     return ~(jnp.isfinite(d.qpos).all() & jnp.isfinite(d.qvel).all())
 
-  def build_kernels(self, preload: bool = True) -> None:
+  def build_kernels(self, preload: bool = True) -> bool:
     """Warp builds its CUDA kernels (or loads them from its cache) at their first launch, not
     when XLA compiles the program around them: one env's reset and step here launch them all,
     so that a timing after this is of the steps alone. The modules they lie in are built
     first, all host cores at a time (a first launch builds one module at a time; preload=False
-    leaves that to the launches, for bench/warp_kernel_build.py)."""
+    leaves that to the launches, for bench/warp_kernel_build.py). Whether there were any."""
     if self.name != "warp":
-      return
+      return False
     if preload:
       preload_warp_kernels(self._mj_model, _warp_device())
     ctrl, mocap = jnp.zeros_like(self._data0.ctrl), jnp.zeros(3, jnp.float32)
     run = jax.jit(lambda q: self.step(self.reset(q, mocap, ctrl), ctrl, mocap))
     jax.block_until_ready(run(self._data0.qpos).qpos)
+    return True
 
 
 def _warn_overflow() -> int:

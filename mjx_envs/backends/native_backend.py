@@ -154,8 +154,9 @@ class NativePhysics:
     """The float64 qpos and qvel of a state (on the host: the bits decoded)."""
     return (_from_bits(np.asarray(d.qpos_bits)), _from_bits(np.asarray(d.qvel_bits)))
 
-  def build_kernels(self, preload: bool = True) -> None:
-    """Nothing is built at first use (the backend protocol's hook for warp)."""
+  def build_kernels(self, preload: bool = True) -> bool:
+    """Nothing is built at first use (the backend protocol's hook for warp): False."""
+    return False
 
   @staticmethod
   def sensordata(d: NativeData):
