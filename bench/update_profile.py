@@ -21,10 +21,14 @@ fuse it otherwise); a phase's cost is the difference between its stage and the o
 The yardstick is the multiply-adds of the networks' matrix products per sample (4 actor and 6
 critic passes' worth: target actor and critic forward, critic forward and backward, actor
 forward, critic forward and backward to the action, actor backward), as a rate in TFLOP/s.
+`step_ops` counts the top-level operations of one compiled gradient step by opcode (on a GPU
+about one kernel each: fusions, library calls for the products, copies), the count a step's
+fixed latency grows with.
 """
 
 from __future__ import annotations
 
+import collections
 import dataclasses
 import json
 import sys
@@ -107,6 +111,44 @@ def stage_fn(agent: DDPGHER, stage: str):
   return run
 
 
+# what a compiled module names without running it as a kernel of its own
+NOT_KERNELS = {"parameter", "constant", "get-tuple-element", "tuple", "bitcast"}
+
+
+def entry_ops(hlo_text: str) -> collections.Counter:
+  """Opcodes of the ENTRY computation's instructions in a compiled module's text, less those
+  that launch nothing (NOT_KERNELS)."""
+  lines = hlo_text.splitlines()
+  start = next(k for k, line in enumerate(lines) if line.startswith("ENTRY"))
+  ops = collections.Counter()
+  for line in lines[start + 1:]:
+    if line.startswith("}"):
+      break
+    if " = " not in line:
+      continue
+    rhs = line.split(" = ", 1)[1]
+    if rhs.startswith("("):  # a tuple's type: the opcode follows its closing parenthesis
+      depth = 0
+      for k, c in enumerate(rhs):
+        depth += (c == "(") - (c == ")")
+        if depth == 0:
+          break
+      rhs = rhs[k + 1:].lstrip()
+    else:
+      rhs = rhs.split(" ", 1)[1]
+    op = rhs.split("(", 1)[0]
+    if op not in NOT_KERNELS:
+      ops[op] += 1
+  return ops
+
+
+def step_ops(agent: DDPGHER, ts) -> dict:
+  """The top-level operations of one compiled gradient step (DDPGHER.update), by opcode."""
+  text = jax.jit(agent.update).lower(ts, jax.random.PRNGKey(1)).compile().as_text()
+  ops = entry_ops(text)
+  return {"total": sum(ops.values()), "by_op": dict(ops.most_common())}
+
+
 def filled_state(agent: DDPGHER, ts):
   """The state with its replay filled to capacity with random episodes (gathers then reach
   the whole buffer, as in a long training run, not a cache-sized corner of it), placed on the
@@ -153,13 +195,15 @@ def main(args: Args) -> dict:
       "matmul_dtype": args.agent.matmul_dtype, "macs_per_sample": macs,
       "grad_steps_per_s": round(1 / full, 1),
       "samples_per_s": round(b / full, 1),
-      "matmul_tflops": round(2 * macs * b / full / 1e12, 3), "stages": rows}
+      "matmul_tflops": round(2 * macs * b / full / 1e12, 3), "stages": rows,
+      "step_ops": step_ops(agent, ts)}
   if args.json:
     print(json.dumps(result))
   else:
     for k, v in result.items():
-      if k != "stages":
+      if k not in ("stages", "step_ops"):
         print(f"{k:<20} {v}")
+    print(f"{'step ops':<20} {result['step_ops']['total']} {result['step_ops']['by_op']}")
     print(f"{'stage':<8} {'ms/step':>10} {'phase ms':>10} {'share':>7}")
     for r in rows:
       print(f"{r['stage']:<8} {r['ms_per_step']:>10.4f} {r['phase_ms']:>10.4f} "

@@ -2,9 +2,11 @@
 is asserted)."""
 
 import csv
+import dataclasses
 import json
 from pathlib import Path
 
+import jax
 import pytest
 
 # the bench scripts import as modules: pyproject.toml puts bench/ on pytest's pythonpath
@@ -72,12 +74,46 @@ def test_update_profile_times_each_stage_against_the_matmul_yardstick(capsys):
   assert [r["stage"] for r in printed["stages"]] == list(update_profile.STAGES)
   assert printed["samples_per_s"] == pytest.approx(printed["grad_steps_per_s"] * 16, rel=0.01)
   assert out["replay_episodes"] == agent.capacity
+  ops = printed["step_ops"]
+  assert ops["total"] == sum(ops["by_op"].values()) and ops["by_op"]["fusion"] > 0
+  assert not set(ops["by_op"]) & update_profile.NOT_KERNELS
+  # the critic's layer norm adds its statistics' and backward's operations to the step
+  ln = dataclasses.replace(TINY_AGENT, critic_layer_norm=True)
+  ln_agent = DDPGHER(env, ln)
+  ln_ops = update_profile.step_ops(ln_agent, ln_agent.init(jax.random.PRNGKey(0)))
+  assert ln_ops["total"] > ops["total"]
   # a subset of the stages: tests/test_multidevice.py (sample and adam on four devices)
   with pytest.raises(SystemExit, match="must include adam"):
     update_profile.main(update_profile.Args(env="reach", agent=TINY_AGENT, stages=("sample",)))
   assert out["devices"] == 1
   with pytest.raises(SystemExit, match="--devices 2: this process sees 1 device"):
     update_profile.main(update_profile.Args(env="reach", agent=TINY_AGENT, devices=2))
+
+
+def test_entry_ops_counts_the_entry_computations_launching_instructions():
+  import update_profile
+  hlo = """HloModule m
+
+%fused_add (p0: f32[4], p1: f32[4]) -> f32[4] {
+  %p0 = f32[4]{0} parameter(0)
+  %p1 = f32[4]{0} parameter(1)
+  ROOT %add = f32[4]{0} add(%p0, %p1)
+}
+
+ENTRY %main (a: f32[4], b: f32[4,4]) -> (f32[4], s32[]) {
+  %a = f32[4]{0} parameter(0)
+  %b = f32[4,4]{1,0} parameter(1)
+  %c = s32[] constant(1)
+  %gemm = (f32[4]{0}, s8[64]{0}) custom-call(%b, %a), custom_call_target="__cublas$gemm"
+  %g = f32[4]{0} get-tuple-element(%gemm), index=0
+  %f = f32[4]{0} fusion(%g, %a), kind=kLoop, calls=%fused_add
+  %f2 = f32[4]{0} fusion(%f, %a), kind=kLoop, calls=%fused_add
+  %cp = f32[4]{0} copy(%f2)
+  ROOT %t = (f32[4]{0}, s32[]) tuple(%cp, %c)
+}
+"""
+  # the fused computation's own instructions and what launches nothing are not counted
+  assert update_profile.entry_ops(hlo) == {"custom-call": 1, "fusion": 2, "copy": 1}
 
 
 def test_physics_phases_times_only_what_a_stage_computes():
