@@ -23,7 +23,8 @@ critic passes' worth: target actor and critic forward, critic forward and backwa
 forward, critic forward and backward to the action, actor backward), as a rate in TFLOP/s.
 `step_ops` counts the top-level operations of one compiled gradient step by opcode (on a GPU
 about one kernel each: fusions, library calls for the products, copies), the count a step's
-fixed latency grows with.
+fixed latency grows with. A loop counts once: the operations its body runs on each trip are
+not in the count, so it is a lower bound on the kernels a step launches.
 """
 
 from __future__ import annotations
