@@ -27,8 +27,9 @@ class TrainArgs:
   preset: str = "default"
   """Settings left unset come from: default (the backend's defaults, README), paper (the
   published baselines HER setup: 38 envs, 50 x 40 gradient steps per epoch, batch 19 x 256) or
-  sample_efficient (the best success per env step measured: 16 envs, 64 x 256 gradient steps
-  per cycle, critic layer norm)."""
+  sample_efficient (the best success per env step measured on Wall: 16 envs, 64 x 256
+  gradient steps per cycle, critic layer norm) or fetch (the best measured on PickAndPlace and
+  Slide: 4 envs, 50 cycles of 40 x 256 gradient steps, critic layer norm)."""
   env_set: tuple[str, ...] = ()
   """Env config overrides KEY=VALUE (mjx_envs.config.TaskConfig fields), e.g.
   --env-set box_solref="(0.02,0.25)" n_substeps=6; saved with the run, used by eval.py."""

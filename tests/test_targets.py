@@ -346,10 +346,15 @@ def test_fused_update_refuses_twin_critics():
 
 def test_presets_start_the_cli_and_a_flag_still_overrides_them(tmp_path):
   import train
-  from agents.config import GPU_DEFAULTS, SAMPLE_EFFICIENT, preset
+  from agents.config import FETCH, GPU_DEFAULTS, SAMPLE_EFFICIENT, preset
   base = ["--env", "wall", "--backend", "native", "--out", str(tmp_path / "r")]
   args = train.parse_args(base + ["--preset", "sample_efficient", "--n-batches", "8"])
   assert args.agent == SAMPLE_EFFICIENT.replace(n_batches=8)
+  args = train.parse_args(base + ["--preset", "fetch", "--n-step", "3"])
+  assert args.agent == FETCH.replace(n_step=3)
+  # the Fetch runs of RESULTS.md: 4 envs x 50 cycles x 40 gradient steps, averaged
+  assert (FETCH.num_envs, FETCH.n_cycles, FETCH.n_batches, FETCH.batch_size, FETCH.n_step,
+          FETCH.policy_average, FETCH.critic_layer_norm) == (4, 50, 40, 256, 1, 0.9, True)
   assert preset("default", "warp") == GPU_DEFAULTS and GPU_DEFAULTS.critic_layer_norm
   assert (GPU_DEFAULTS.num_envs, GPU_DEFAULTS.n_batches, GPU_DEFAULTS.batch_size,
           GPU_DEFAULTS.policy_average) == (2048, 1000, 8192, 0.9)
