@@ -186,14 +186,15 @@ SAMPLE_EFFICIENT = AgentConfig(num_envs=16, num_test_envs=40, n_cycles=20, n_bat
 NATIVE_DEFAULTS = SAMPLE_EFFICIENT
 # The best measured over both Fetch tasks (PickAndPlace and Slide on the 2-core CPU, seeds 0
 # and 1, 2M steps, RESULTS.md): 4 envs a cycle and 50 cycles of 40 x 256 gradient steps (51
-# samples per stored transition, where the native default's 17 gave 0.11-0.42), the
-# layer-normed critic and the policy average. n-step returns stay off: they lifted
+# samples per stored transition of a 50-step episode, where the native default's 20 gave
+# 0.11-0.42), the layer-normed critic and the policy average. n-step returns stay off: they lifted
 # PickAndPlace seed 0 (0.822 against 0.726) but sank Slide seed 1 (0.322 against 0.626).
 FETCH = AgentConfig(num_envs=4, num_test_envs=50, n_cycles=50, n_batches=40, batch_size=256,
                     buffer_size=1_000_000, target_update_every=0, critic_layer_norm=True,
                     policy_average=0.9)
 BACKEND_DEFAULTS = {"mjx": GPU_DEFAULTS, "warp": GPU_DEFAULTS, "native": NATIVE_DEFAULTS}
-PRESETS = ("default", "paper", "sample_efficient", "fetch")
+NAMED_PRESETS = {"paper": PAPER_PRESET, "sample_efficient": SAMPLE_EFFICIENT, "fetch": FETCH}
+PRESETS = ("default", *NAMED_PRESETS)
 
 
 def preset(name: str, backend: str) -> AgentConfig:
@@ -201,12 +202,8 @@ def preset(name: str, backend: str) -> AgentConfig:
   backend's)."""
   if name not in PRESETS:
     raise ValueError(f"unknown preset {name!r}; valid: {', '.join(PRESETS)}")
-  if name == "paper":
-    return PAPER_PRESET
-  if name == "sample_efficient":
-    return SAMPLE_EFFICIENT
-  if name == "fetch":
-    return FETCH
+  if name in NAMED_PRESETS:
+    return NAMED_PRESETS[name]
   if backend not in BACKEND_DEFAULTS:
     raise ValueError(f"unknown backend {backend!r}; valid: {', '.join(BACKEND_DEFAULTS)}")
   return BACKEND_DEFAULTS[backend]
