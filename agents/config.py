@@ -164,9 +164,12 @@ class AgentConfig:
 # tests, eval and export run is the actor averaged over about ten cycles (policy_average 0.9):
 # the actor swings from cycle to cycle late in training, and on Wall (one H100, 2026-12-22,
 # seeds 0 and 1, 36-39M steps) the average beat the same run's actor on the same episodes.
+# Networks of 3 x 512 since 2026-12-24: with an H100 to itself for 420 s of training (seed 0),
+# they reached 0.754 on Wall and 0.589 on Wall-TargetNear over 500,000 episodes where 3 x 256
+# had 0.664 and 0.455, in 32M env steps instead of 46-54M (a step costs 1.9x; RESULTS.md).
 GPU_DEFAULTS = AgentConfig(num_envs=2048, n_cycles=5, n_batches=1000, batch_size=8192,
                            buffer_size=10_000_000, target_update_every=10,
-                           critic_layer_norm=True, policy_average=0.9)
+                           critic_layer_norm=True, policy_average=0.9, hidden=(512, 512, 512))
 # The published HER setup (baselines): 19 MPI workers x 2 envs, 50 cycles of 40 gradient steps
 # per epoch, each on 256 transitions per worker with the gradients averaged (one batch of
 # 19 x 256), a 1M-transition buffer per worker, targets updated once per cycle.

@@ -358,5 +358,12 @@ def test_presets_start_the_cli_and_a_flag_still_overrides_them(tmp_path):
   assert preset("default", "warp") == GPU_DEFAULTS and GPU_DEFAULTS.critic_layer_norm
   assert (GPU_DEFAULTS.num_envs, GPU_DEFAULTS.n_batches, GPU_DEFAULTS.batch_size,
           GPU_DEFAULTS.policy_average) == (2048, 1000, 8192, 0.9)
+  # the GPU default's wider networks (RESULTS.md, "3 x 512 networks on the GPU"); the paper's
+  # preset and the native default keep baselines' 3 x 256, and --hidden still overrides
+  gpu = ["--env", "wall", "--backend", "mjx", "--out", str(tmp_path / "g")]
+  assert train.parse_args(gpu).agent.hidden == (512, 512, 512)
+  assert train.parse_args(gpu + ["--hidden", "256", "256", "256"]).agent.hidden == (256, 256, 256)
+  assert train.parse_args(gpu + ["--preset", "paper"]).agent.hidden == (256, 256, 256)
+  assert train.parse_args(base).agent.hidden == (256, 256, 256)
   with pytest.raises(ValueError, match="unknown preset"):
     preset("fastest", "native")
