@@ -166,7 +166,8 @@ class AgentConfig:
 # seeds 0 and 1, 36-39M steps) the average beat the same run's actor on the same episodes.
 # Networks of 3 x 512 since 2026-12-24: with an H100 to itself for 420 s of training (seed 0),
 # they reached 0.754 on Wall and 0.589 on Wall-TargetNear over 500,000 episodes where 3 x 256
-# had 0.664 and 0.455, in 32M env steps instead of 46-54M (a step costs 1.9x; RESULTS.md).
+# had 0.664 and 0.455, in 32M env steps instead of 46-54M (a gradient step costs 1.9x;
+# RESULTS.md).
 GPU_DEFAULTS = AgentConfig(num_envs=2048, n_cycles=5, n_batches=1000, batch_size=8192,
                            buffer_size=10_000_000, target_update_every=10,
                            critic_layer_norm=True, policy_average=0.9, hidden=(512, 512, 512))
