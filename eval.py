@@ -236,6 +236,13 @@ def evaluate(args: EvalArgs) -> int:
       continue
     print(f"  {r['strategy']:<6} {r['episodes']:>8} episodes  share {r['share']:.3f}  "
           f"success {r['success_rate']:.3f}  return {r['mean_return']:.1f}", file=sys.stderr)
+  if tables.varies_in_height(table):  # air targets: success by height, to by_height.csv
+    print("  by target height above the achieved goal's start:", file=sys.stderr)
+    for r in tables.write_height_rows(table, out / "by_height.csv"):
+      rates = (f"success {r['success_rate']:.3f}  reached {r['reached_rate']:.3f}"
+               if r["episodes"] else "")
+      print(f"    {tables.height_label(r):<16} {r['episodes']:>8} episodes  {rates}",
+            file=sys.stderr)
   return 0
 
 

@@ -28,6 +28,7 @@ def make_chunk_fn(env, chunk: int, record: bool = False, constrain=lambda x: x,
     goal = state.obs["desired_goal"]
     cols.update(target_x=goal[:, 0] - origin[0], target_y=goal[:, 1] - origin[1],
                 target_distance=jnp.linalg.norm(goal[:, :2] - origin[:2], axis=-1),
+                target_height=goal[:, 2] - box_pos[:, 0, 2],  # above the box's start
                 box_x0=box_pos[:, 0, 0] - origin[0], box_y0=box_pos[:, 0, 1] - origin[1])
     records = None
     if record:

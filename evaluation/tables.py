@@ -9,15 +9,20 @@ import numpy as np
 
 from mjx_envs.behaviour import BEHAVIOURS
 
-COLUMNS = ("episode", "target_x", "target_y", "target_distance", "box_x0", "box_y0", "return",
-           "success", "first_success_step", "steps_left", "attempts", "strategy",
-           "box_peak_height", "crossed_barrier", "fell_in_ditch", "physics_fault")
+COLUMNS = ("episode", "target_x", "target_y", "target_distance", "target_height", "box_x0",
+           "box_y0", "return", "success", "first_success_step", "steps_left", "attempts",
+           "strategy", "box_peak_height", "crossed_barrier", "fell_in_ditch", "physics_fault")
+# columns that sweeps written before them lack (target_height: 2026-12-24); a table that
+# lacks one is written without it, so older sweeps can still be subset and rewritten
+LATER_COLUMNS = ("target_height",)
 
 
 def to_table(columns: dict):
   import pyarrow as pa
   data = {}
   for name in COLUMNS:
+    if name in LATER_COLUMNS and name not in columns:
+      continue
     v = np.asarray(columns[name])
     if name == "strategy":
       data[name] = pa.array([BEHAVIOURS[int(c)] for c in v], pa.string())
@@ -66,10 +71,56 @@ def summary_rows(table: dict) -> list[dict]:
   return rows
 
 
-def write_summary(table: dict, path: Path) -> list[dict]:
-  rows = summary_rows(table)
+def write_rows(rows: list[dict], path: Path) -> list[dict]:
+  """rows (dicts of the same keys) as a CSV file; returns them."""
   with Path(path).open("w", newline="") as f:
     w = csv.DictWriter(f, list(rows[0]))
     w.writeheader()
     w.writerows(rows)
   return rows
+
+
+def write_summary(table: dict, path: Path) -> list[dict]:
+  return write_rows(summary_rows(table), path)
+
+
+# Bands of the target's height above the box's start (m): on the table, then three bands of
+# PickAndPlace's air targets (up to 0.45 m), whose highest the policies miss most.
+HEIGHT_EDGES = (0.01, 0.15, 0.30)
+
+
+def varies_in_height(table: dict) -> bool:
+  """Whether the episodes' targets lie at more than one height (air targets), so that a
+  table by height says something; False for tables written before the column existed."""
+  h = table.get("target_height")
+  return h is not None and len(h) > 0 and float(np.ptp(np.asarray(h, np.float64))) > 0.02
+
+
+def height_rows(table: dict, edges=HEIGHT_EDGES) -> list[dict]:
+  """Episodes, success rate and the rate of reaching the target at some step, per band of
+  target height (below edges[0], then between the edges, then from the last one up), over
+  the episodes without a physics fault."""
+  h = np.asarray(table["target_height"], np.float64)
+  success = np.asarray(table["success"]).astype(bool)
+  reached = np.asarray(table["first_success_step"]) >= 0
+  clean = ~np.asarray(table.get("physics_fault", np.zeros_like(success))).astype(bool)
+  bounds = (-np.inf,) + tuple(edges) + (np.inf,)
+  rows = []
+  for lo, hi in zip(bounds, bounds[1:]):
+    m = clean & (h >= lo) & (h < hi)
+    n = int(m.sum())
+    rows.append({"height_low": lo, "height_high": hi, "episodes": n,
+                 "success_rate": round(float(success[m].mean()), 4) if n else np.nan,
+                 "reached_rate": round(float(reached[m].mean()), 4) if n else np.nan})
+  return rows
+
+
+def write_height_rows(table: dict, path: Path) -> list[dict]:
+  return write_rows(height_rows(table), path)
+
+
+def height_label(row: dict) -> str:
+  lo, hi = row["height_low"], row["height_high"]
+  if lo == -np.inf:
+    return f"below {hi:.2f} m"
+  return f"{lo:.2f} m and up" if hi == np.inf else f"{lo:.2f}-{hi:.2f} m"

@@ -79,7 +79,41 @@ def _tiny_table(n=40, seed=0):
       "crossed_barrier": rng.random(n) < 0.5, "fell_in_ditch": np.zeros(n, bool),
       "physics_fault": np.zeros(n, bool)}
   cols["target_distance"] = np.hypot(cols["target_x"], cols["target_y"])
+  cols["target_height"] = np.zeros(n)  # Wall's targets: on the table
   return cols
+
+
+def test_a_table_of_an_older_sweep_without_target_height_is_rewritten_without_it(tmp_path):
+  cols = {k: v for k, v in _tiny_table().items() if k != "target_height"}
+  tables.write_parquet(cols, tmp_path / "old.parquet")
+  back = tables.read_parquet(tmp_path / "old.parquet")
+  assert tuple(back) == tuple(c for c in tables.COLUMNS if c != "target_height")
+  assert not tables.varies_in_height(back)
+  with pytest.raises(KeyError):  # every other column is required
+    tables.to_table({k: v for k, v in cols.items() if k != "success"})
+
+
+def test_height_rows_band_the_targets_and_leave_out_faulty_episodes():
+  h = np.array([-0.02, 0.0, 0.005, 0.05, 0.149, 0.15, 0.2, 0.31, 0.45, 0.4])
+  success = np.array([1, 1, 0, 1, 1, 0, 1, 0, 0, 1], bool)
+  first = np.array([3, 0, -1, 9, 20, 30, 12, 25, -1, 14])  # >= 0: reached at some step
+  fault = np.zeros(10, bool)
+  fault[9] = True  # a faulty success at 0.40 m: left out
+  table = {"target_height": h, "success": success, "first_success_step": first,
+           "physics_fault": fault}
+  rows = tables.height_rows(table)
+  assert [(r["height_low"], r["height_high"]) for r in rows] == \
+      [(-np.inf, 0.01), (0.01, 0.15), (0.15, 0.30), (0.30, np.inf)]
+  assert [r["episodes"] for r in rows] == [3, 2, 2, 2]
+  assert [r["success_rate"] for r in rows] == [pytest.approx(2 / 3, abs=1e-4), 1.0, 0.5, 0.0]
+  assert [r["reached_rate"] for r in rows] == [pytest.approx(2 / 3, abs=1e-4), 1.0, 1.0, 0.5]
+  assert [tables.height_label(r) for r in rows] == \
+      ["below 0.01 m", "0.01-0.15 m", "0.15-0.30 m", "0.30 m and up"]
+  assert tables.varies_in_height(table)
+  assert not tables.varies_in_height({**table, "target_height": np.full(10, 0.2)})
+  assert not tables.varies_in_height({k: v for k, v in table.items() if k != "target_height"})
+  empty = tables.height_rows({**table, "target_height": np.zeros(10)})
+  assert [r["episodes"] for r in empty] == [9, 0, 0, 0] and np.isnan(empty[1]["success_rate"])
 
 
 def test_table_roundtrip_and_summary(tmp_path):
@@ -165,7 +199,11 @@ def test_eval_of_a_run_uses_its_env_settings_and_reports_the_sweep_time(push_run
                         "--backend", "native"]) == 0
   full = tables.read_parquet(run / "eval" / "episodes.parquet")
   assert len(full["episode"]) == 6
-  assert "episodes in" in capsys.readouterr().err
+  err = capsys.readouterr().err
+  assert "episodes in" in err
+  # Push's targets lie on the table, at the puck's height: no table by height
+  np.testing.assert_allclose(full["target_height"], 0.0, atol=1e-3)
+  assert not (run / "eval" / "by_height.csv").exists() and "by target height" not in err
   # the slim copy (no replay) evaluates to the same table
   small = tmp_path / "small"
   assert evaluate.main(["slim", str(run), "--out", str(small)]) == 0
@@ -177,6 +215,27 @@ def test_eval_of_a_run_uses_its_env_settings_and_reports_the_sweep_time(push_run
   for k in full:
     np.testing.assert_array_equal(slimmed[k], full[k])
   assert evaluate.main(["slim", str(run), "--out", str(small)]) == 2
+
+
+def test_eval_of_targets_at_several_heights_writes_success_by_height(tmp_path, capsys):
+  import eval as evaluate
+  import train
+  from tiny_runs import tiny_args
+  run = tmp_path / "reach"  # Reach's targets lie up to 15 cm above and below the gripper
+  assert train.main(tiny_args(run, total_steps=100)) == 0
+  assert evaluate.main([str(run), "--episodes", "24", "--record-steps", "0", "--chunk", "24",
+                        "--backend", "native"]) == 0
+  err = capsys.readouterr().err
+  table = tables.read_parquet(run / "eval" / "episodes.parquet")
+  h = np.asarray(table["target_height"])
+  assert h.min() < 0.0 < h.max() and np.abs(h).max() <= 0.15 + 1e-3
+  with (run / "eval" / "by_height.csv").open() as f:
+    rows = list(csv.DictReader(f))
+  assert [int(r["episodes"]) for r in rows] == \
+      [int(np.sum(h < 0.01)), int(np.sum((h >= 0.01) & (h < 0.15))), int(np.sum(h >= 0.15)), 0]
+  below = np.asarray(table["success"]).astype(bool)[h < 0.01]
+  assert float(rows[0]["success_rate"]) == pytest.approx(below.mean(), abs=1e-4)
+  assert "by target height" in err and "below 0.01 m" in err
 
 
 def test_panel_picks_index_the_records_and_skip_faulty_episodes():

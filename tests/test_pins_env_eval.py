@@ -304,6 +304,7 @@ def test_sweep_columns_of_reach_episodes_that_reach_their_goals():
   np.testing.assert_allclose(tx, goal[:, 0] - origin[0], atol=1e-6)
   np.testing.assert_allclose(ty, goal[:, 1] - origin[1], atol=1e-6)
   np.testing.assert_allclose(cols["target_distance"], np.hypot(tx, ty), atol=1e-6)
+  np.testing.assert_allclose(cols["target_height"], goal[:, 2] - ag[:, 0, 2], atol=1e-6)
   # Reach's achieved goal is the grip, which starts at the origin of the task frame
   np.testing.assert_allclose(cols["box_x0"], 0.0, atol=1e-4)
   np.testing.assert_allclose(cols["box_y0"], 0.0, atol=1e-4)
@@ -335,6 +336,7 @@ def test_sweep_columns_of_wall_episodes_in_the_task_frame():
   bx, by = np.asarray(cols["box_x0"]), np.asarray(cols["box_y0"])
   assert (np.abs(bx) <= 0.1 + 1e-3).all() and (np.abs(by) <= 0.1 + 1e-3).all()
   assert (np.hypot(bx, by) >= 0.1 - 1e-3).all()
+  np.testing.assert_allclose(cols["target_height"], 0.0, atol=1e-4)  # on the table
   # a gripper standing still never touches the box, which rests 15+ cm short of the target
   T = env.episode_length
   np.testing.assert_array_equal(cols["first_success_step"], -1)
