@@ -345,3 +345,60 @@ def test_warp_kernel_build_alternates_cold_builds_and_reports_the_ratio(monkeypa
     warp_kernel_build.main(warp_kernel_build.Args(one="fast"))
   with pytest.raises(SystemExit, match="unknown env 'wal'; valid: .*wall"):
     warp_kernel_build.main(warp_kernel_build.Args(env="wal"))
+
+
+def test_replay_heights_bands_training_episodes_by_target_height():
+  import numpy as np
+  import replay_heights
+  from mjx_envs.reward import sparse_reward
+  T, z0 = 5, 0.425
+  box = np.zeros((4, T + 1, 3))
+  box[..., 2] = z0
+  goal = np.zeros((4, 3))
+  goal[:, 2] = z0 + np.array([0.0, 0.05, 0.20, 0.35])
+  # 0: the target at the box's start: reached at once and kept
+  # 1: lifted 5 cm at step 2 and kept there: reached at index 1, a success
+  box[1, 2:, 2] = z0 + 0.05
+  # 2: lifted through its 20 cm target to 31 cm and left there: reached, then lost
+  box[2, 1:, 2] = z0 + np.array([0.10, 0.20, 0.31, 0.31, 0.31])
+  # 3: never lifted: its 35 cm target is never reached
+  rows = replay_heights.height_rows(box, goal, lambda a, b: np.asarray(sparse_reward(a, b)))
+  assert [r["episodes"] for r in rows] == [1, 1, 1, 1]
+  assert [r["success_rate"] for r in rows] == [1.0, 1.0, 0.0, 0.0]
+  assert [r["reached_rate"] for r in rows] == [1.0, 1.0, 1.0, 0.0]
+  assert [r["rose_0.15"] for r in rows] == [0.0, 0.0, 1.0, 0.0]
+  assert [r["rose_0.30"] for r in rows] == [0.0, 0.0, 1.0, 0.0]
+
+
+def test_replay_heights_refuses_a_folder_without_a_run(tmp_path, capsys):
+  import replay_heights
+  assert replay_heights.main([str(tmp_path)]) == 2
+  assert "replay_heights: error:" in capsys.readouterr().err
+
+
+def test_replay_heights_tables_the_replay_and_fresh_exploration_of_a_run(tmp_path, capsys):
+  import train
+  import replay_heights
+  from tiny_runs import tiny_args
+  run = tmp_path / "reach"  # Reach's targets lie up to 15 cm above and below the gripper
+  assert train.main(tiny_args(run, total_steps=100)) == 0
+  capsys.readouterr()
+  assert replay_heights.main([str(run), "--csv", str(tmp_path / "replay.csv")]) == 0
+  assert "2 training episodes in the replay" in capsys.readouterr().out  # 2 envs, 1 cycle
+  with (tmp_path / "replay.csv").open() as f:
+    assert sum(int(r["episodes"]) for r in csv.DictReader(f)) == 2
+  tables = {}
+  for name, flags in {"greedy": ["--random-eps", "0", "--noise-eps", "0"],
+                      "again": ["--random-eps", "0", "--noise-eps", "0"],
+                      "random": ["--random-eps", "1"]}.items():
+    out = tmp_path / f"{name}.csv"
+    assert replay_heights.main([str(run), "--rollouts", "6", "--chunk", "3", "--csv", str(out),
+                                *flags]) == 0
+    with out.open() as f:
+      tables[name] = list(csv.DictReader(f))
+  printed = capsys.readouterr().out
+  assert "6 fresh exploration episodes" in printed and "random_eps 1.0" in printed
+  assert sum(int(r["episodes"]) for r in tables["greedy"]) == 6
+  assert tables["greedy"] == tables["again"]  # one seed: the same episodes and actions
+  # the same targets either way (the seed draws them), other actions
+  assert [r["episodes"] for r in tables["random"]] == [r["episodes"] for r in tables["greedy"]]
