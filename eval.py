@@ -239,10 +239,7 @@ def evaluate(args: EvalArgs) -> int:
   if tables.varies_in_height(table):  # air targets: success by height, to by_height.csv
     print("  by target height above the achieved goal's start:", file=sys.stderr)
     for r in tables.write_height_rows(table, out / "by_height.csv"):
-      rates = (f"success {r['success_rate']:.3f}  reached {r['reached_rate']:.3f}"
-               if r["episodes"] else "")
-      print(f"    {tables.height_label(r):<16} {r['episodes']:>8} episodes  {rates}",
-            file=sys.stderr)
+      print(f"    {tables.height_line(r)}", file=sys.stderr)
   return 0
 
 

@@ -55,15 +55,9 @@ def height_rows(ag: np.ndarray, g: np.ndarray, reward_fn) -> list[dict]:
   hit = np.asarray(reward_fn(ag[:, 1:], g[:, None, :])) == 0  # (n, T): after each step
   first = np.where(hit.any(1), hit.argmax(1), -1)
   base = ag[:, 0, 2]
-  table = {"target_height": g[:, 2] - base, "success": hit[:, -1], "first_success_step": first}
-  rows = tables.height_rows(table)
   rise = ag[:, :, 2].max(1) - base
-  h = table["target_height"]
-  for r in rows:
-    m = (h >= r["height_low"]) & (h < r["height_high"])
-    for lift in LIFTS:
-      r[f"rose_{lift:.2f}"] = round(float(np.mean(rise[m] >= lift)), 4) if m.any() else np.nan
-  return rows
+  table = {"target_height": g[:, 2] - base, "success": hit[:, -1], "first_success_step": first}
+  return tables.height_rows(table, shares={f"rose_{lift:.2f}": rise >= lift for lift in LIFTS})
 
 
 def explore(env, policy, cfg, episodes: int, chunk: int, seed: int, progress: float):
@@ -93,10 +87,14 @@ def main(argv=None) -> int:
   reward_fn = lambda a, b: np.asarray(env.compute_reward(a, b))
   if args.rollouts > 0:
     cfg = agent.cfg
-    cfg = dataclasses.replace(
-        cfg, random_eps=cfg.random_eps if args.random_eps is None else args.random_eps,
-        noise_eps=cfg.noise_eps if args.noise_eps is None else args.noise_eps,
-        noise_eps_range=cfg.noise_eps_range if args.noise_eps is None else None)
+    try:  # AgentConfig refuses a random_eps outside [0, 1] or a negative noise_eps
+      cfg = cfg.replace(
+          random_eps=cfg.random_eps if args.random_eps is None else args.random_eps,
+          noise_eps=cfg.noise_eps if args.noise_eps is None else args.noise_eps,
+          noise_eps_range=cfg.noise_eps_range if args.noise_eps is None else None)
+    except ValueError as e:
+      print(f"replay_heights: error: {e}", file=sys.stderr)
+      return 2
     ag, g = explore(env, agent.policy(ts), cfg, args.rollouts, args.chunk, args.seed,
                     float(ts.env_steps))
     n = len(g)
@@ -113,10 +111,8 @@ def main(argv=None) -> int:
     print(f"{args.run} (epoch {epoch}): {n:,} training episodes in the replay")
   rows = height_rows(ag, g, reward_fn)
   for r in rows:
-    rates = (f"success {r['success_rate']:.3f}  reached {r['reached_rate']:.3f}  " +
-             "  ".join(f"rose >= {lift:.2f} m {r[f'rose_{lift:.2f}']:.3f}" for lift in LIFTS)
-             if r["episodes"] else "")
-    print(f"  {tables.height_label(r):<16} {r['episodes']:>8} episodes  {rates}")
+    rose = "".join(f"  rose >= {lift:.2f} m {r[f'rose_{lift:.2f}']:.3f}" for lift in LIFTS)
+    print(f"  {tables.height_line(r, rose)}")
   if args.csv:
     tables.write_rows(rows, Path(args.csv))
   return 0

@@ -96,10 +96,11 @@ def varies_in_height(table: dict) -> bool:
   return h is not None and len(h) > 0 and float(np.ptp(np.asarray(h, np.float64))) > 0.02
 
 
-def height_rows(table: dict, edges=HEIGHT_EDGES) -> list[dict]:
+def height_rows(table: dict, edges=HEIGHT_EDGES, shares: dict | None = None) -> list[dict]:
   """Episodes, success rate and the rate of reaching the target at some step, per band of
   target height (below edges[0], then between the edges, then from the last one up), over
-  the episodes without a physics fault."""
+  the episodes without a physics fault; and, for each NAME: per-episode flags of `shares`,
+  the share of the band's episodes flagged, as column NAME."""
   h = np.asarray(table["target_height"], np.float64)
   success = np.asarray(table["success"]).astype(bool)
   reached = np.asarray(table["first_success_step"]) >= 0
@@ -109,9 +110,10 @@ def height_rows(table: dict, edges=HEIGHT_EDGES) -> list[dict]:
   for lo, hi in zip(bounds, bounds[1:]):
     m = clean & (h >= lo) & (h < hi)
     n = int(m.sum())
+    rate = lambda flags: round(float(np.asarray(flags, bool)[m].mean()), 4) if n else np.nan
     rows.append({"height_low": lo, "height_high": hi, "episodes": n,
-                 "success_rate": round(float(success[m].mean()), 4) if n else np.nan,
-                 "reached_rate": round(float(reached[m].mean()), 4) if n else np.nan})
+                 "success_rate": rate(success), "reached_rate": rate(reached),
+                 **{name: rate(flags) for name, flags in (shares or {}).items()}})
   return rows
 
 
@@ -124,3 +126,10 @@ def height_label(row: dict) -> str:
   if lo == -np.inf:
     return f"below {hi:.2f} m"
   return f"{lo:.2f} m and up" if hi == np.inf else f"{lo:.2f}-{hi:.2f} m"
+
+
+def height_line(row: dict, extra: str = "") -> str:
+  """A printed line of a height_rows row: the band, its episodes and rates, then `extra`."""
+  rates = (f"success {row['success_rate']:.3f}  reached {row['reached_rate']:.3f}{extra}"
+           if row["episodes"] else "")
+  return f"{height_label(row):<16} {row['episodes']:>8} episodes  {rates}"

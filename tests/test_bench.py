@@ -398,6 +398,9 @@ def test_replay_heights_tables_the_replay_and_fresh_exploration_of_a_run(tmp_pat
       tables[name] = list(csv.DictReader(f))
   printed = capsys.readouterr().out
   assert "6 fresh exploration episodes" in printed and "random_eps 1.0" in printed
+  assert replay_heights.main([str(run), "--rollouts", "6", "--random-eps", "1.5"]) == 2
+  assert "replay_heights: error: random_eps must be in [0, 1], got 1.5" in \
+      capsys.readouterr().err
   assert sum(int(r["episodes"]) for r in tables["greedy"]) == 6
   assert tables["greedy"] == tables["again"]  # one seed: the same episodes and actions
   # the same targets either way (the seed draws them), other actions
