@@ -78,6 +78,10 @@ def explore(env, policy, cfg, episodes: int, chunk: int, seed: int, progress: fl
 
 def main(argv=None) -> int:
   args = tyro.cli(Args, args=argv)
+  if args.rollouts <= 0 and (args.random_eps is not None or args.noise_eps is not None):
+    print("replay_heights: error: --random-eps and --noise-eps set fresh exploration: they "
+          "need --rollouts N (N > 0)", file=sys.stderr)
+    return 2
   from agents import run_dir as runs
   try:
     env, agent, ts, epoch = runs.load_run(Path(args.run), "native", max_envs=args.chunk)

@@ -374,6 +374,9 @@ def test_replay_heights_refuses_a_folder_without_a_run(tmp_path, capsys):
   import replay_heights
   assert replay_heights.main([str(tmp_path)]) == 2
   assert "replay_heights: error:" in capsys.readouterr().err
+  # exploration settings without fresh episodes would be ignored: refused before any load
+  assert replay_heights.main([str(tmp_path), "--random-eps", "0.1"]) == 2
+  assert "need --rollouts N" in capsys.readouterr().err
 
 
 def test_replay_heights_tables_the_replay_and_fresh_exploration_of_a_run(tmp_path, capsys):
