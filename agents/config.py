@@ -7,7 +7,7 @@ import dataclasses
 import math
 
 from agents.her import relabel_probability
-from agents.networks import MATMUL_DTYPES
+from agents.networks import HIDDEN_KERNELS, MATMUL_DTYPES
 from agents.replay import RETENTIONS
 
 
@@ -81,10 +81,20 @@ class AgentConfig:
   matmul_dtype: str = "float32"
   """The networks' matrix products: float32, or bfloat16 (their inputs rounded to bfloat16;
   weights, sums, losses and Adam stay float32): faster on GPUs, a change to what is learned."""
+  hidden_kernel: str = "xla"
+  """How each hidden layer (product, critic layer norm, ReLU) runs: xla (XLA's product and
+  fusions) or pallas (one Pallas kernel forward and one backward per layer, the activations'
+  rows kept on the chip between product, statistics and ReLU; the same function up to float
+  rounding). GPUs only: elsewhere the agent runs the xla form, and the same weights serve both,
+  so a run trained with pallas on a GPU evaluates with xla on a CPU. Slower than xla on an H200
+  (0.94x gradient steps/s at batch 8192, BENCHMARKS.md), so off."""
   max_u: float = 1.0
   """Largest action component."""
   random_eps: float = 0.3
   """Probability of a uniform random action during collection."""
+  random_eps_range: tuple[float, float] | None = None
+  """If set, each env draws its own random-action probability uniformly from this range every
+  cycle (random_eps is then unused): some episodes explore widely, others carry far."""
   noise_eps: float = 0.2
   """Std of the Gaussian action noise (times max_u)."""
   noise_eps_range: tuple[float, float] | None = None
@@ -119,10 +129,11 @@ class AgentConfig:
       raise ValueError(f"policy_average must be in [0, 1), got {self.policy_average}")
     if self.gamma is not None and not 0 < self.gamma < 1:
       raise ValueError(f"gamma must be in (0, 1), got {self.gamma}")
-    if self.noise_eps_range is not None and not 0 <= self.noise_eps_range[0] <= \
-        self.noise_eps_range[1]:
-      raise ValueError(f"noise_eps_range must be (low, high) with 0 <= low <= high, got "
-                       f"{self.noise_eps_range}")
+    for name, top in (("noise_eps_range", math.inf), ("random_eps_range", 1.0)):
+      spread = getattr(self, name)
+      if spread is not None and not (len(spread) == 2 and 0 <= spread[0] <= spread[1] <= top):
+        raise ValueError(f"{name} must be (low, high) with 0 <= low <= high"
+                         f"{' <= 1' if top == 1 else ''}, got {spread}")
     if self.batch_size > self.buffer_size:
       raise ValueError(f"batch_size={self.batch_size} is larger than "
                        f"buffer_size={self.buffer_size}")
@@ -132,6 +143,9 @@ class AgentConfig:
     if self.matmul_dtype not in MATMUL_DTYPES:
       raise ValueError(f"unknown matmul_dtype {self.matmul_dtype!r}; valid: "
                        f"{', '.join(MATMUL_DTYPES)}")
+    if self.hidden_kernel not in HIDDEN_KERNELS:
+      raise ValueError(f"unknown hidden_kernel {self.hidden_kernel!r}; valid: "
+                       f"{', '.join(HIDDEN_KERNELS)}")
     if self.replay_retention not in RETENTIONS:
       raise ValueError(f"unknown replay_retention {self.replay_retention!r}; valid: "
                        f"{', '.join(RETENTIONS)}")
@@ -193,6 +207,10 @@ NATIVE_DEFAULTS = SAMPLE_EFFICIENT
 # samples per stored transition of a 50-step episode, where the native default's 20 gave
 # 0.11-0.42), the layer-normed critic and the policy average. n-step returns stay off: they lifted
 # PickAndPlace seed 0 (0.822 against 0.726) but sank Slide seed 1 (0.322 against 0.626).
+# Random actions stay at baselines' 30% of exploration steps: 10% (--random-eps 0.1) gave
+# seed 0 0.888 on PickAndPlace and 0.640 on Slide (30%: 0.726 and 0.562), but PickAndPlace
+# seed 2 learned late with it, and seed 1 kept a dead spot of untouched start states on both
+# tasks (RESULTS.md, the two "--preset fetch --random-eps 0.1" sections).
 FETCH = AgentConfig(num_envs=4, num_test_envs=50, n_cycles=50, n_batches=40, batch_size=256,
                     buffer_size=1_000_000, target_update_every=0, critic_layer_norm=True,
                     policy_average=0.9)

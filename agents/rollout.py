@@ -69,11 +69,19 @@ def exploration_actions(key, u, noise_std, random_eps, cfg: AgentConfig):
   return jnp.where(pick[:, None], random_u, u)
 
 
+def _per_env(key, n: int, fixed: float, spread: tuple[float, float] | None):
+  """One exploration level per env: `fixed` for all, or each env's own draw from `spread`."""
+  if spread is None:
+    return jnp.full((n,), fixed, jnp.float32)
+  return jax.random.uniform(key, (n,), minval=spread[0], maxval=spread[1])
+
+
 def noise_scales(key, n: int, cfg: AgentConfig):
-  if cfg.noise_eps_range is None:
-    return jnp.full((n,), cfg.noise_eps, jnp.float32)
-  lo, hi = cfg.noise_eps_range
-  return jax.random.uniform(key, (n,), minval=lo, maxval=hi)
+  return _per_env(key, n, cfg.noise_eps, cfg.noise_eps_range)
+
+
+def random_action_rates(key, n: int, cfg: AgentConfig):
+  return _per_env(key, n, cfg.random_eps, cfg.random_eps_range)
 
 
 def rollout(env, policy: Policy, key, n_explore: int, n_test: int, progress, cfg: AgentConfig,
@@ -87,7 +95,9 @@ def rollout(env, policy: Policy, key, n_explore: int, n_test: int, progress, cfg
   state = reset(env, k_reset, n, progress, constrain)
   explore = jnp.arange(n) < n_explore
   noise_std = constrain(jnp.where(explore, noise_scales(k_noise, n, cfg), 0.0))
-  random_eps = constrain(jnp.where(explore, cfg.random_eps, 0.0))
+  # its own key folded from the noise's, so runs without a range draw what they always drew
+  random_eps = constrain(jnp.where(
+      explore, random_action_rates(jax.random.fold_in(k_noise, 1), n, cfg), 0.0))
 
   def act(obs, k):
     u = policy.act(obs["observation"], obs["desired_goal"])

@@ -10,7 +10,7 @@ import jax.numpy as jnp
 import optax
 from flax import struct
 
-from agents import her, losses, normalizer, replay, sharding
+from agents import fused_layer, her, losses, normalizer, replay, sharding
 from agents.config import AgentConfig
 from agents.metrics import reduce_cycles
 from agents.networks import Actor, Critic
@@ -108,8 +108,11 @@ class DDPGHER:
     if cfg.num_envs > self.capacity:
       raise ValueError(f"num_envs={cfg.num_envs} episodes per cycle exceed the replay "
                        f"({cfg.buffer_size} transitions = {self.capacity} episodes)")
-    self.actor = Actor(env.action_size, tuple(cfg.hidden), cfg.max_u, cfg.matmul_dtype)
-    self.critic = Critic(tuple(cfg.hidden), cfg.max_u, cfg.critic_layer_norm, cfg.matmul_dtype)
+    # the Pallas kernels only where they compile (elsewhere Pallas would interpret them)
+    kernel = cfg.hidden_kernel if fused_layer.compiles_here() else "xla"
+    self.actor = Actor(env.action_size, tuple(cfg.hidden), cfg.max_u, cfg.matmul_dtype, kernel)
+    self.critic = Critic(tuple(cfg.hidden), cfg.max_u, cfg.critic_layer_norm, cfg.matmul_dtype,
+                         kernel)
     self.actor_tx = optimizer(cfg.actor_lr, cfg.max_grad_norm)
     self.critic_tx = optimizer(cfg.critic_lr, cfg.max_grad_norm)
     self.target_rule = losses.TargetRule(self.gamma, cfg.twin_critics, cfg.target_noise,

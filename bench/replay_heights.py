@@ -94,6 +94,7 @@ def main(argv=None) -> int:
     try:  # AgentConfig refuses a random_eps outside [0, 1] or a negative noise_eps
       cfg = cfg.replace(
           random_eps=cfg.random_eps if args.random_eps is None else args.random_eps,
+          random_eps_range=cfg.random_eps_range if args.random_eps is None else None,
           noise_eps=cfg.noise_eps if args.noise_eps is None else args.noise_eps,
           noise_eps_range=cfg.noise_eps_range if args.noise_eps is None else None)
     except ValueError as e:
@@ -103,7 +104,8 @@ def main(argv=None) -> int:
                     float(ts.env_steps))
     n = len(g)
     print(f"{args.run} (epoch {epoch}): {n:,} fresh exploration episodes of the last actor, "
-          f"random_eps {cfg.random_eps}, noise_eps "
+          f"random_eps {cfg.random_eps_range if cfg.random_eps_range else cfg.random_eps}, "
+          f"noise_eps "
           f"{cfg.noise_eps_range if cfg.noise_eps_range else cfg.noise_eps}")
   else:
     n = int(ts.replay.size)

@@ -290,6 +290,32 @@ def test_test_episodes_in_a_rollout_follow_the_deterministic_policy():
   assert {"test_success", "test_return"} <= set(m)
 
 
+def test_random_eps_range_gives_each_exploration_env_its_own_random_action_rate():
+  from agents.rollout import random_action_rates, rollout
+  cfg = AgentConfig(random_eps=0.3, random_eps_range=(0.05, 0.4))
+  rates = np.asarray(random_action_rates(jax.random.PRNGKey(0), 256, cfg))
+  assert rates.min() >= 0.05 and rates.max() <= 0.4 and rates.std() > 0.05
+  assert np.all(np.asarray(random_action_rates(jax.random.PRNGKey(0), 8, cfg.replace(
+      random_eps_range=None))) == np.float32(0.3))
+  for bad in ((0.2, 1.5), (0.5, 0.2), (-0.1, 0.2)):
+    with pytest.raises(ValueError, match="random_eps_range must be"):
+      cfg.replace(random_eps_range=bad)
+  # in a rollout: a range pinned at 0 keeps the policy's actions, pinned at 1 replaces them
+  # all; the test episodes never take random actions
+  env = ActionEchoEnv()
+  agent = DDPGHER(env, AgentConfig(num_envs=6, num_test_envs=3, n_cycles=1, n_batches=1,
+                                   batch_size=16, buffer_size=500, noise_eps=0.0))
+  ts = agent.init(jax.random.PRNGKey(0))
+  run = lambda **kw: jax.jit(lambda ts: rollout(env, agent.policy(ts), jax.random.PRNGKey(7),
+                                                6, 3, 0.0, agent.cfg.replace(**kw)))(ts)
+  ep_none, _, test_none = run(random_eps=0.0)
+  ep_low, _, test_low = run(random_eps=0.9, random_eps_range=(0.0, 0.0))
+  ep_high, _, test_high = run(random_eps=0.0, random_eps_range=(1.0, 1.0))
+  np.testing.assert_array_equal(np.asarray(ep_low.u), np.asarray(ep_none.u))
+  assert np.abs(np.asarray(ep_high.u) - np.asarray(ep_none.u)).min() > 0
+  np.testing.assert_array_equal(np.asarray(test_high.ret), np.asarray(test_none.ret))
+
+
 def test_a_rollouts_test_episodes_run_their_own_policy_where_one_is_given():
   """With test_policy, the exploration episodes run the first policy as before and the test
   episodes the second, in the same batch."""

@@ -352,9 +352,15 @@ def test_presets_start_the_cli_and_a_flag_still_overrides_them(tmp_path):
   assert args.agent == SAMPLE_EFFICIENT.replace(n_batches=8)
   args = train.parse_args(base + ["--preset", "fetch", "--n-step", "3"])
   assert args.agent == FETCH.replace(n_step=3)
-  # the Fetch runs of RESULTS.md: 4 envs x 50 cycles x 40 gradient steps, averaged
+  # the Fetch runs of RESULTS.md: 4 envs x 50 cycles x 40 gradient steps, averaged, baselines'
+  # 30% random actions (10% was seed-fragile); --random-eps still overrides it
   assert (FETCH.num_envs, FETCH.n_cycles, FETCH.n_batches, FETCH.batch_size, FETCH.n_step,
-          FETCH.policy_average, FETCH.critic_layer_norm) == (4, 50, 40, 256, 1, 0.9, True)
+          FETCH.policy_average, FETCH.critic_layer_norm, FETCH.random_eps) == \
+      (4, 50, 40, 256, 1, 0.9, True, 0.3)
+  assert train.parse_args(base + ["--preset", "fetch", "--random-eps", "0.1"]).agent == \
+      FETCH.replace(random_eps=0.1)
+  assert train.parse_args(base + ["--preset", "fetch", "--random-eps-range", "0", "0.3"]).agent \
+      == FETCH.replace(random_eps_range=(0.0, 0.3))
   assert preset("default", "warp") == GPU_DEFAULTS and GPU_DEFAULTS.critic_layer_norm
   assert (GPU_DEFAULTS.num_envs, GPU_DEFAULTS.n_batches, GPU_DEFAULTS.batch_size,
           GPU_DEFAULTS.policy_average) == (2048, 1000, 8192, 0.9)

@@ -7,7 +7,9 @@
 #   BATCHES="8192 32768" for fewer batch sizes; FUSION_FLAGS=1: XLA's fusion flags instead, plain
 #   float32 at the start and the end, batch 8192 unless BATCHES says; BOUNDS=1: what bounds the
 #   step, the same float32 step without the critic's layer norm and at hidden widths 128 and 512,
-#   batch 8192 unless BATCHES says)
+#   batch 8192 unless BATCHES says; KERNEL=1: the hidden layers as Pallas kernels against XLA's
+#   form, float32 and bfloat16, batch 8192 and 32768 unless BATCHES says, after
+#   bench/fused_layer.py's one-layer check of the kernels' values, gradients and time)
 set -uo pipefail
 out="${OUT:-bench_out}"; mkdir -p "$out"
 export PYTHONUNBUFFERED=1 XLA_PYTHON_CLIENT_PREALLOCATE=false
@@ -26,6 +28,18 @@ if [[ "${FUSION_FLAGS:-0}" == 1 ]]; then  # XLA's fusion flags alone, float32, p
     for f in "" "--xla_gpu_triton_gemm_any=true" "--xla_gpu_enable_cublaslt=true" \
              "--xla_gpu_unsupported_enable_triton_multi_output_fusion=true" ""; do
       profile "$f" --batch-size $b --n-batches 200
+    done
+  done
+  exit 0
+fi
+if [[ "${KERNEL:-0}" == 1 ]]; then  # the Pallas hidden layers: do they lower, agree, and pay?
+  timeout 240 python3 bench/fused_layer.py --widths 256 512 --json 2>>"$out/variants.err" |
+    tee -a "$out/fused_layer.jsonl"
+  for b in ${BATCHES:-8192 32768}; do
+    n=$(( b == 256 ? 1000 : 200 ))
+    for v in "" "--hidden-kernel pallas" "--matmul-dtype bfloat16" \
+             "--hidden-kernel pallas --matmul-dtype bfloat16" "--hidden-kernel pallas --fused-update"; do
+      profile "" --batch-size $b --n-batches $n $v
     done
   done
   exit 0
