@@ -1,11 +1,13 @@
-"""The rate of one square matrix product on this machine, the yardstick for the gradient step
+"""The rate of one matrix product on this machine, the yardstick for the gradient step
 (whose 3 x 256 networks are chains of 256-row products at batch 256).
 
   python bench/matmul_rate.py                  # float32 and bfloat16, n = 256, 512, 1024
   taskset -c 0 python bench/matmul_rate.py     # the same on one core
+  python bench/matmul_rate.py --sizes 256 --rows 256 512 1024   # batch rows x 256 x 256
 
-Each figure is a jitted loop of 20 dependent n x n x n products (so none is dropped or run
-in parallel with another), timed after a warm-up call; GFLOP/s counts 2 n^3 per product.
+Each figure is a jitted loop of 20 dependent m x n times n x n products (m = n unless --rows
+says; none is dropped or run in parallel with another), timed after a warm-up call; GFLOP/s
+counts 2 m n^2 per product.
 """
 
 from __future__ import annotations
@@ -26,7 +28,9 @@ DTYPES = {"float32": jnp.float32, "bfloat16": jnp.bfloat16}
 @dataclasses.dataclass
 class Args:
   sizes: tuple[int, ...] = (256, 512, 1024)
-  """Matrix sizes n (n x n times n x n)."""
+  """Matrix sizes n (m x n times n x n)."""
+  rows: tuple[int, ...] = ()
+  """Rows m of the left factor, each with every n (a layer's batch rows); empty: m = n."""
   dtypes: tuple[str, ...] = ("float32", "bfloat16")
   """Input dtypes of the products (float32 sums either way)."""
   repeats: int = 7
@@ -42,10 +46,12 @@ def product_chain(dtype, n_products: int = 20):
   return jax.jit(chain), n_products
 
 
-def rate(n: int, dtype_name: str, repeats: int) -> dict:
+def rate(n: int, dtype_name: str, repeats: int, m: int | None = None) -> dict:
   dtype = DTYPES[dtype_name]
+  m = n if m is None else m
   rng = np.random.default_rng(0)
-  a, b = (jnp.asarray(rng.standard_normal((n, n)), dtype) for _ in range(2))
+  a = jnp.asarray(rng.standard_normal((m, n)), dtype)
+  b = jnp.asarray(rng.standard_normal((n, n)), dtype)
   fn, k = product_chain(dtype)
   jax.block_until_ready(fn(a, b))
   times = []
@@ -54,8 +60,8 @@ def rate(n: int, dtype_name: str, repeats: int) -> dict:
     jax.block_until_ready(fn(a, b))
     times.append((time.perf_counter() - t0) / k)
   per_product = float(np.median(times))
-  return {"n": n, "dtype": dtype_name, "us_per_product": round(per_product * 1e6, 3),
-          "gflops": round(2 * n**3 / per_product / 1e9, 3),
+  return {"m": m, "n": n, "dtype": dtype_name, "us_per_product": round(per_product * 1e6, 3),
+          "gflops": round(2 * m * n * n / per_product / 1e9, 3),
           "device": jax.devices()[0].device_kind, "cpus": len(os.sched_getaffinity(0))}
 
 
@@ -63,10 +69,14 @@ def main(args: Args) -> list[dict]:
   unknown = set(args.dtypes) - set(DTYPES)
   if unknown:
     raise SystemExit(f"matmul_rate: unknown dtype(s) {sorted(unknown)}; choose from {list(DTYPES)}")
-  rows = [rate(n, d, args.repeats) for d in args.dtypes for n in args.sizes]
+  if any(v < 1 for v in (*args.sizes, *args.rows)):
+    raise SystemExit(f"matmul_rate: sizes and rows must be >= 1, got {args.sizes} and {args.rows}")
+  ms = args.rows or (None,)
+  rows = [rate(n, d, args.repeats, m) for d in args.dtypes for n in args.sizes for m in ms]
   for r in rows:
     print(json.dumps(r) if args.json else
-          f"{r['dtype']:<9} n={r['n']:<5} {r['us_per_product']:>9.1f} us  {r['gflops']:>7.1f} GFLOP/s"
+          f"{r['dtype']:<9} m={r['m']:<5} n={r['n']:<5} {r['us_per_product']:>9.1f} us"
+          f"  {r['gflops']:>7.1f} GFLOP/s"
           f"  ({r['device']}, {r['cpus']} cpu(s) usable)")
   return rows
 

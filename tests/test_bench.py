@@ -303,8 +303,16 @@ def test_matmul_rate_counts_two_n_cubed_per_product_and_refuses_unknown_dtypes(c
   assert printed == rows and [r["dtype"] for r in rows] == ["float32", "bfloat16"]
   for r in rows:
     assert r["gflops"] == pytest.approx(2 * 32**3 / (r["us_per_product"] * 1e-6) / 1e9, rel=0.01)
+  # --rows: m x n times n x n, counted as 2 m n^2
+  (tall,) = matmul_rate.main(matmul_rate.Args(sizes=(32,), rows=(8,), dtypes=("float32",),
+                                              repeats=2, json=True))
+  assert (tall["m"], tall["n"]) == (8, 32)
+  assert tall["gflops"] == pytest.approx(2 * 8 * 32**2 / (tall["us_per_product"] * 1e-6) / 1e9,
+                                         rel=0.01)
   with pytest.raises(SystemExit, match="unknown dtype"):
     matmul_rate.main(matmul_rate.Args(dtypes=("float16",)))
+  with pytest.raises(SystemExit, match="must be >= 1"):
+    matmul_rate.main(matmul_rate.Args(rows=(0,)))
 
 
 def test_scripted_pick_and_place_reaches_every_target_and_refuses_a_boxless_env(capsys):

@@ -14,6 +14,8 @@ DATA = Path(__file__).parent / "data"
 REFERENCES = {  # file: the CPUs it was made on
     "reference_push_metrics.csv": "2026-12-14, the 2-core CPU of that day",
     "reference_push_metrics_avx2.csv": "2026-12-22, 2-core AMD EPYC with AVX2 and no AVX-512",
+    "reference_push_metrics_avx512_amd.csv": "2026-12-25, 2-core AMD EPYC (CPU family 26) with "
+                                             "AVX-512 and AVX512-BF16",
 }
 # python train.py --env push --backend native --num-envs 2 --num-test-envs 2 --n-cycles 2
 #   --n-batches 3 --batch-size 32 --buffer-size 1000 --total-steps 400 --seed 7
