@@ -72,13 +72,13 @@ def main(args: Args) -> list[dict]:
   if any(v < 1 for v in (*args.sizes, *args.rows)):
     raise SystemExit(f"matmul_rate: sizes and rows must be >= 1, got {args.sizes} and {args.rows}")
   ms = args.rows or (None,)
-  rows = [rate(n, d, args.repeats, m) for d in args.dtypes for n in args.sizes for m in ms]
-  for r in rows:
+  results = [rate(n, d, args.repeats, m) for d in args.dtypes for n in args.sizes for m in ms]
+  for r in results:
     print(json.dumps(r) if args.json else
           f"{r['dtype']:<9} m={r['m']:<5} n={r['n']:<5} {r['us_per_product']:>9.1f} us"
           f"  {r['gflops']:>7.1f} GFLOP/s"
           f"  ({r['device']}, {r['cpus']} cpu(s) usable)")
-  return rows
+  return results
 
 
 if __name__ == "__main__":

@@ -286,7 +286,7 @@ def test_plot_curves_draws_each_run_and_refuses_bad_input(tmp_path):
                                       column="share_punch"))
 
 
-def test_matmul_rate_counts_two_n_cubed_per_product_and_refuses_unknown_dtypes(capsys):
+def test_matmul_rate_counts_two_m_n_squared_per_product_and_refuses_bad_input(capsys):
   import jax.numpy as jnp
   import numpy as np
   import matmul_rate
