@@ -1,0 +1,57 @@
+#!/usr/bin/env bash
+# How much the final policy of a GPU Wall run depends on where training stops: train at the GPU
+# default, then resume one epoch at a time and sweep each epoch's final policy, so that the
+# successive final policies (one epoch, 5 cycles apart) are set side by side with the training
+# curve's test success of the same epochs. Two commands on one warm machine, each < 10 minutes:
+#   STAGE=train bash bench/studies/final_policy_swing.sh   # 420 s of training, then a sweep
+#   STAGE=swing bash bench/studies/final_policy_swing.sh   # + one epoch and a sweep, until DEADLINE_S
+# STAGE=swing also continues any run directory (RUN=DIR), e.g. a CPU run with EVAL_BACKEND=native.
+# Env: SEED (0), TRAIN_S (420), EPISODES (100000 per sweep, warp), DEADLINE_S (510: no new epoch
+# starts after it), RUNS (/tmp/runs), RUN (the run directory, default RUNS/wall_swing_sSEED),
+# EVAL_BACKEND (warp), TRAIN_ARGS / RESUME_ARGS (more train.py arguments for either stage).
+# Everything lands in $OUT/swing (swing.csv: one row a sweep).
+set -uo pipefail
+out="${OUT:-bench_out}/swing"
+run="${RUN:-${RUNS:-/tmp/runs}/wall_swing_s${SEED:-0}}"
+mkdir -p "$out"
+export PYTHONUNBUFFERED=1 XLA_PYTHON_CLIENT_PREALLOCATE=false
+t0=$(date +%s)
+sweep() {  # the run's final policy now, over EPISODES episodes; one row of swing.csv
+  local epoch; epoch=$(($(wc -l < "$run/metrics.csv") - 1))
+  python3 eval.py "$run" --episodes "${EPISODES:-100000}" --record-steps 0 \
+    --backend "${EVAL_BACKEND:-warp}" --out "$run/eval_e$epoch" > "$out/eval_e$epoch.log" 2>&1
+  cp "$run/eval_e$epoch/summary.csv" "$out/summary_e$epoch.csv"
+  python3 bench/episode_digest.py "$run/eval_e$epoch/episodes.parquet" "$out/e$epoch" \
+    >> "$out/eval_e$epoch.log" 2>&1
+  rm -f "$run/eval_e$epoch/episodes.parquet" "$out/e${epoch}_episodes.parquet"  # the tables suffice
+  python3 - "$run/metrics.csv" "$out/summary_e$epoch.csv" "$out/swing.csv" <<'PY'
+import csv, os, sys
+last = list(csv.DictReader(open(sys.argv[1])))[-1]
+final = {r["strategy"]: r for r in csv.DictReader(open(sys.argv[2]))}["all"]
+new = not os.path.exists(sys.argv[3])
+with open(sys.argv[3], "a") as f:
+  if new:
+    f.write("epoch,env_steps,test_success_of_epoch,final_policy_success\n")
+  f.write(f"{last['epoch']},{last['env_steps']},{last['test_success']},{final['success_rate']}\n")
+PY
+  tail -1 "$out/swing.csv"
+}
+case "${STAGE:-train}" in
+  train)
+    nvidia-smi --query-gpu=name --format=csv,noheader > "$out/gpu.txt" 2>/dev/null
+    timeout -s INT -k 60 540 python3 train.py --env wall --seed "${SEED:-0}" \
+      --time-limit-s "${TRAIN_S:-420}" --checkpoint-every 1000 --out "$run" ${TRAIN_ARGS:-} \
+      > "$out/train.log" 2>&1
+    sweep ;;
+  swing)
+    per_epoch=$(python3 -c "import csv,sys; r=list(csv.DictReader(open(sys.argv[1]))); \
+print(int(float(r[-1]['env_steps']) - float(r[-2]['env_steps'])))" "$run/metrics.csv")
+    while (( $(date +%s) - t0 < ${DEADLINE_S:-510} )); do
+      steps=$(python3 -c "import csv,sys; print(int(float(list(csv.DictReader(open(sys.argv[1])))[-1]['env_steps'])))" "$run/metrics.csv")
+      python3 train.py --resume --out "$run" --total-steps $((steps + per_epoch)) \
+        ${RESUME_ARGS:-} >> "$out/resume.log" 2>&1 || break
+      sweep
+    done ;;
+  *) echo "STAGE must be train or swing" >&2; exit 2 ;;
+esac
+cp "$run/metrics.csv" "$out/metrics.csv"
