@@ -16,10 +16,18 @@ run="${RUN:-${RUNS:-/tmp/runs}/wall_swing_s${SEED:-0}}"
 mkdir -p "$out"
 export PYTHONUNBUFFERED=1 XLA_PYTHON_CLIENT_PREALLOCATE=false
 t0=$(date +%s)
+last() {  # FIELD [ROW]: a field of metrics.csv's last row (ROW -2: the one before), as an integer
+  python3 -c "import csv, sys; print(int(float(list(csv.DictReader(open(sys.argv[1])))[int(sys.argv[3])][sys.argv[2]])))" \
+    "$run/metrics.csv" "$1" "${2:--1}"
+}
+need_run() {
+  [[ -f "$run/metrics.csv" ]] || { echo "no run at $run (metrics.csv missing): train it first (STAGE=train) or set RUN" >&2; exit 2; }
+}
 sweep() {  # the run's final policy now, over EPISODES episodes; one row of swing.csv
-  local epoch; epoch=$(($(wc -l < "$run/metrics.csv") - 1))
+  local epoch; epoch=$(last epoch)
   python3 eval.py "$run" --episodes "${EPISODES:-100000}" --record-steps 0 \
-    --backend "${EVAL_BACKEND:-warp}" --out "$run/eval_e$epoch" > "$out/eval_e$epoch.log" 2>&1
+    --backend "${EVAL_BACKEND:-warp}" --out "$run/eval_e$epoch" > "$out/eval_e$epoch.log" 2>&1 \
+    || { echo "the sweep of epoch $epoch failed: see $out/eval_e$epoch.log" >&2; return 1; }
   cp "$run/eval_e$epoch/summary.csv" "$out/summary_e$epoch.csv"
   python3 bench/episode_digest.py "$run/eval_e$epoch/episodes.parquet" "$out/e$epoch" \
     >> "$out/eval_e$epoch.log" 2>&1
@@ -42,15 +50,16 @@ case "${STAGE:-train}" in
     timeout -s INT -k 60 540 python3 train.py --env wall --seed "${SEED:-0}" \
       --time-limit-s "${TRAIN_S:-420}" --checkpoint-every 1000 --out "$run" ${TRAIN_ARGS:-} \
       > "$out/train.log" 2>&1
+    need_run
     sweep ;;
   swing)
-    per_epoch=$(python3 -c "import csv,sys; r=list(csv.DictReader(open(sys.argv[1]))); \
-print(int(float(r[-1]['env_steps']) - float(r[-2]['env_steps'])))" "$run/metrics.csv")
+    need_run
+    per_epoch=$(( $(last env_steps) - $(last env_steps -2) ))
     while (( $(date +%s) - t0 < ${DEADLINE_S:-510} )); do
-      steps=$(python3 -c "import csv,sys; print(int(float(list(csv.DictReader(open(sys.argv[1])))[-1]['env_steps'])))" "$run/metrics.csv")
-      python3 train.py --resume --out "$run" --total-steps $((steps + per_epoch)) \
-        ${RESUME_ARGS:-} >> "$out/resume.log" 2>&1 || break
-      sweep
+      python3 train.py --resume --out "$run" --total-steps $(( $(last env_steps) + per_epoch )) \
+        ${RESUME_ARGS:-} >> "$out/resume.log" 2>&1 \
+        || { echo "the resume failed: see $out/resume.log" >&2; break; }
+      sweep || break
     done ;;
   *) echo "STAGE must be train or swing" >&2; exit 2 ;;
 esac
