@@ -12,6 +12,8 @@ import json
 from pathlib import Path
 
 POLICY_FILE = "policy.msgpack"
+# where train.py --policy-every keeps epochs' policies, one exported policy per epoch
+POLICIES_DIR = "policies"
 CONFIG_FILE = "config.json"
 
 
@@ -113,20 +115,43 @@ def export_policy(run_dir: Path, out: Path, raw_actor: bool = False) -> int:
   digest); returns its epoch. raw_actor: the actor as learned, not its average (a run of
   policy_average; elsewhere the two are one)."""
   import shutil
-  from flax import serialization
   _, agent, weights, epoch, _ = load_weights_checked(run_dir, "native")
   out = Path(out)
   out.mkdir(parents=True, exist_ok=True)
-  actor_params = _policy_of(agent, weights, raw_actor).actor_params
-  blob = serialization.to_bytes({"actor_params": actor_params, "norm_o": weights.norm_o,
-                                 "norm_g": weights.norm_g, "epoch": epoch,
-                                 "env_steps": int(weights.env_steps)})
-  (out / POLICY_FILE).write_bytes(blob)
-  (out / (POLICY_FILE + ".sha256")).write_text(hashlib.sha256(blob).hexdigest() + "\n")
-  shutil.copy(config_path(run_dir), config_path(out))
+  write_policy(out, read_config(run_dir), _policy_of(agent, weights, raw_actor), epoch,
+               int(weights.env_steps))
   if (Path(run_dir) / "metrics.csv").exists():
     shutil.copy(Path(run_dir) / "metrics.csv", out / "metrics.csv")
   return epoch
+
+
+def write_policy(out: Path, settings: dict, policy, epoch: int, env_steps: int) -> None:
+  """out/ as an exported policy that load_policy reads: POLICY_FILE (the policy's actor
+  weights and normalizers, its epoch and env steps), its digest, and config.json (settings)."""
+  from flax import serialization
+  blob = serialization.to_bytes({"actor_params": policy.actor_params, "norm_o": policy.norm_o,
+                                 "norm_g": policy.norm_g, "epoch": epoch,
+                                 "env_steps": env_steps})
+  out = Path(out)
+  (out / POLICY_FILE).write_bytes(blob)
+  (out / (POLICY_FILE + ".sha256")).write_text(hashlib.sha256(blob).hexdigest() + "\n")
+  write_config(out, settings)
+
+
+def keep_policy(run_dir: Path, settings: dict, policy, epoch: int, env_steps: int) -> Path:
+  """The policy of `epoch` written to run_dir/policies/EPOCH (write_policy's files), whole or
+  not at all: it is written beside and renamed into place, replacing one a resume passes
+  again. Returns its directory."""
+  import shutil
+  kept = Path(run_dir) / POLICIES_DIR
+  kept.mkdir(parents=True, exist_ok=True)
+  final, tmp = kept / str(epoch), kept / f".{epoch}.tmp"
+  shutil.rmtree(tmp, ignore_errors=True)
+  tmp.mkdir()
+  write_policy(tmp, settings, policy, epoch, env_steps)
+  shutil.rmtree(final, ignore_errors=True)
+  tmp.rename(final)
+  return final
 
 
 def _policy_of(agent, weights, raw_actor: bool):
@@ -229,7 +254,7 @@ def _load_checked(run_dir: Path, backend: str, max_envs: int, env_set, restore):
 def slim_run(src: Path, dst: Path) -> tuple[int, int]:
   """Copy the run in src to dst with its latest good checkpoint's replay emptied and shrunk to
   the smallest its settings allow (one cycle of episodes, and one batch): the sweep needs only
-  the weights and the normaliser. Returns (epoch, the copy's buffer size)."""
+  the weights and the normaliser. Kept policies (policies/) are copied as they are. Returns (epoch, the copy's buffer size)."""
   import shutil
   import jax
   from agents import checkpoint
@@ -243,5 +268,8 @@ def slim_run(src: Path, dst: Path) -> tuple[int, int]:
   for name in ("metrics.csv", "compile_times.csv"):
     if (Path(src) / name).exists():
       shutil.copy(Path(src) / name, Path(dst) / name)
+  if (Path(src) / POLICIES_DIR).is_dir():  # the kept policies are small: they travel too
+    shutil.copytree(Path(src) / POLICIES_DIR, Path(dst) / POLICIES_DIR,
+                    ignore=shutil.ignore_patterns(".*.tmp"))
   checkpoint.save(checkpoint.manager(dst), epoch, ts)
   return epoch, settings["buffer_size"]

@@ -360,9 +360,20 @@ def start_record(learning: Learning, log, compile_s: float) -> float:
   return elapsed0
 
 
+def keep_policy(learning: Learning, epoch: int, ts) -> None:
+  """The epoch's test policy kept in RUN/policies/EPOCH (--policy-every; process 0 writes)."""
+  import jax
+  from agents import run_dir
+  if jax.process_index() == 0:
+    weights = jax.device_get(ts.weights())
+    run_dir.keep_policy(learning.run_dir, learning.settings, learning.agent.test_policy(weights),
+                        epoch, int(weights.env_steps))
+
+
 def train(args: TrainArgs, learning: Learning, stop: StopRequest) -> int:
   """Compile, then the epochs: each one's metrics checked, logged and printed, a checkpoint
-  every checkpoint_every epochs, at the end, at the time limit and on a stop request."""
+  every checkpoint_every epochs, at the end, at the time limit and on a stop request, and the
+  test policy alone every policy_every epochs."""
   import jax
   from agents import checkpoint, sharding
   from agents.metrics_log import MetricsLog, progress_line
@@ -400,6 +411,8 @@ def train(args: TrainArgs, learning: Learning, stop: StopRequest) -> int:
       if epoch % settings["checkpoint_every"] == 0 or epoch == n_epochs:
         checkpoint.save(mgr, epoch, ts)
         last_saved = epoch
+      if settings.get("policy_every") and epoch % settings["policy_every"] == 0:
+        keep_policy(learning, epoch, ts)
       if args.time_limit_s and time.perf_counter() - t_start >= args.time_limit_s:
         print(f"time limit of {args.time_limit_s:.0f} s reached", file=sys.stderr)
         time_up = True

@@ -48,6 +48,11 @@ class TrainArgs:
   """Start from the weights and normalizer of another run directory's latest checkpoint."""
   checkpoint_every: int = 5
   """Checkpoint every this many epochs (and at the end, and on Ctrl-C)."""
+  policy_every: int = 0
+  """Also keep the test policy of every this many epochs, alone and never rotated away (as
+  `eval.py export` writes one, under 1 MB), in RUN/policies/EPOCH: `eval.py RUN/policies/EPOCH`
+  sweeps it, e.g. to see how far a run's policy moves between epochs (0: keep none; the
+  checkpoints keep the last two epochs' only)."""
   time_limit_s: float = 0.0
   """Stop and checkpoint after the first epoch that ends this many seconds after training
   started in this process (0: no limit); continue later with --resume."""
@@ -85,9 +90,9 @@ class UsageError(Exception):
 
 # Settings a --resume may change (saved back to config.json); any other given with a value
 # other than the run's is refused, since the checkpoint was made with it.
-RESUME_MAY_CHANGE = ("total_steps", "checkpoint_every", "time_limit_s", "max_fault_share",
-                     "native_threads", "devices", "distributed", "coordinator", "num_processes",
-                     "process_id")
+RESUME_MAY_CHANGE = ("total_steps", "checkpoint_every", "policy_every", "time_limit_s",
+                     "max_fault_share", "native_threads", "devices", "distributed", "coordinator",
+                     "num_processes", "process_id")
 # Arguments about this invocation only, never compared with the run's.
 INVOCATION_ONLY = ("out", "resume", "init_from", "seeds", "allow_unverified", "given_flags")
 
@@ -184,6 +189,8 @@ def check_counts(args: TrainArgs) -> None:
   for name in ("total_steps", "checkpoint_every"):
     if getattr(args, name) < 1:
       raise UsageError(f"--{name.replace('_', '-')} must be at least 1, got {getattr(args, name)}")
+  if args.policy_every < 0:
+    raise UsageError(f"--policy-every must be >= 0 (0: keep no policies), got {args.policy_every}")
   if not (math.isfinite(args.time_limit_s) and args.time_limit_s >= 0):
     raise UsageError(f"--time-limit-s must be a finite number >= 0 (0: no limit), got "
                      f"{args.time_limit_s}")

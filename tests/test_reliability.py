@@ -370,6 +370,51 @@ def test_an_exported_policy_is_small_evaluates_as_its_run_and_is_verified(two_ep
   assert len(errors) == 1 and "damaged" in errors[0]
 
 
+def test_policy_every_keeps_each_epochs_test_policy_whole(tmp_path, capsys):
+  """--policy-every 1 keeps every epoch's test policy in RUN/policies/EPOCH (no partial
+  folder left): each is the policy of that epoch's checkpoint and sweeps as the run does; a
+  resume may change the count, a slim copy takes them along, and a negative count is refused
+  before anything is written."""
+  import eval as evaluate
+  import train
+  from agents import run_dir as runs
+  from evaluation import tables
+  run = tmp_path / "kept"
+  assert train.main(_tiny(run, total_steps=200, batch_size=128, policy_every=1)) == 0
+  kept = run / runs.POLICIES_DIR
+  assert sorted(p.name for p in kept.iterdir()) == ["1", "2"]
+  _, agent, _, _ = runs.load_run(run, "native")
+  policies = {}
+  for epoch in (1, 2):
+    found, weights, _ = checkpoint.restore_weights(run, agent.state_shapes(), epoch=epoch)
+    loaded = runs.load_policy(kept / str(epoch), "native")
+    assert found == epoch and loaded[2] == epoch
+    _assert_trained_policy(loaded, weights)
+    policies[epoch] = loaded[1].actor_params
+  assert not _trees_equal(policies[1], policies[2])
+  for d in (run, kept / "2"):
+    assert evaluate.main([str(d), "--episodes", "4", "--record-steps", "0", "--chunk", "4",
+                          "--backend", "native", "--out", str(tmp_path / f"eval_{d.name}")]) == 0
+  a = tables.read_parquet(tmp_path / "eval_kept" / "episodes.parquet")
+  b = tables.read_parquet(tmp_path / "eval_2" / "episodes.parquet")
+  for k in a:
+    np.testing.assert_array_equal(a[k], b[k])
+  assert train.main(_tiny(run, total_steps=400, batch_size=128, resume=True,
+                          policy_every=2)) == 0
+  assert sorted(p.name for p in kept.iterdir()) == ["1", "2", "4"]
+  assert json.loads((run / "config.json").read_text())["policy_every"] == 2
+  assert evaluate.main(["slim", str(run), "--out", str(tmp_path / "slim")]) == 0
+  for epoch in ("1", "2", "4"):
+    for name in (runs.POLICY_FILE, runs.POLICY_FILE + ".sha256", runs.CONFIG_FILE):
+      assert (tmp_path / "slim" / runs.POLICIES_DIR / epoch / name).read_bytes() == \
+          (kept / epoch / name).read_bytes()
+  capsys.readouterr()
+  assert train.main(_tiny(tmp_path / "negative", policy_every=-1)) == 2
+  errors = _errors(capsys, "train.py: error:")
+  assert len(errors) == 1 and "--policy-every must be >= 0" in errors[0]
+  assert not (tmp_path / "negative").exists()
+
+
 def test_a_second_ctrl_c_aborts_a_running_epoch(tmp_path):
   """The first SIGINT asks for a checkpoint after the epoch; a second one ends the process at
   once (exit 130), even inside a long epoch."""

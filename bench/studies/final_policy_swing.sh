@@ -5,7 +5,11 @@
 # curve's test success of the same epochs. Two commands on one warm machine, each < 10 minutes:
 #   STAGE=train bash bench/studies/final_policy_swing.sh   # 420 s of training, then a sweep
 #   STAGE=swing bash bench/studies/final_policy_swing.sh   # + one epoch and a sweep, until DEADLINE_S
-# STAGE=swing also continues any run directory (RUN=DIR), e.g. a CPU run with EVAL_BACKEND=native.
+# or one command, since STAGE=train keeps every epoch's policy (train.py --policy-every 1):
+#   TRAIN_S=300 STAGE=train bash ... && DEADLINE_S=150 STAGE=kept bash ...
+# STAGE=kept sweeps the run's kept policies (RUN/policies/EPOCH), newest first, until DEADLINE_S.
+# STAGE=swing and STAGE=kept take any run directory (RUN=DIR), e.g. a CPU run with
+# EVAL_BACKEND=native.
 # Env: SEED (0), TRAIN_S (420), EPISODES (100000 per sweep, warp), DEADLINE_S (510: no new epoch
 # starts after it), RUNS (/tmp/runs), RUN (the run directory, default RUNS/wall_swing_sSEED),
 # EVAL_BACKEND (warp), TRAIN_ARGS / RESUME_ARGS (more train.py arguments for either stage).
@@ -23,24 +27,28 @@ last() {  # FIELD [ROW]: a field of metrics.csv's last row (ROW -2: the one befo
 need_run() {
   [[ -f "$run/metrics.csv" ]] || { echo "no run at $run (metrics.csv missing): train it first (STAGE=train) or set RUN" >&2; exit 2; }
 }
-sweep() {  # the run's final policy now, over EPISODES episodes; one row of swing.csv
-  local epoch; epoch=$(last epoch)
-  python3 eval.py "$run" --episodes "${EPISODES:-100000}" --record-steps 0 \
+row() {  # EPOCH FIELD: a field of metrics.csv's row of that epoch
+  python3 -c "import csv, sys; print(next(r[sys.argv[3]] for r in csv.DictReader(open(sys.argv[1])) if int(r['epoch']) == int(sys.argv[2])))" \
+    "$run/metrics.csv" "$1" "$2"
+}
+sweep() {  # [POLICY EPOCH]: a policy (default the run's final one) over EPISODES episodes; one row of swing.csv
+  local policy="${1:-$run}" epoch="${2:-$(last epoch)}"
+  python3 eval.py "$policy" --episodes "${EPISODES:-100000}" --record-steps 0 \
     --backend "${EVAL_BACKEND:-warp}" --out "$run/eval_e$epoch" > "$out/eval_e$epoch.log" 2>&1 \
     || { echo "the sweep of epoch $epoch failed: see $out/eval_e$epoch.log" >&2; return 1; }
   cp "$run/eval_e$epoch/summary.csv" "$out/summary_e$epoch.csv"
   python3 bench/episode_digest.py "$run/eval_e$epoch/episodes.parquet" "$out/e$epoch" \
     >> "$out/eval_e$epoch.log" 2>&1
   rm -f "$run/eval_e$epoch/episodes.parquet" "$out/e${epoch}_episodes.parquet"  # the tables suffice
-  python3 - "$run/metrics.csv" "$out/summary_e$epoch.csv" "$out/swing.csv" <<'PY'
+  python3 - "$out/summary_e$epoch.csv" "$out/swing.csv" "$epoch" "$(row "$epoch" env_steps)" \
+    "$(row "$epoch" test_success)" <<'PY'
 import csv, os, sys
-last = list(csv.DictReader(open(sys.argv[1])))[-1]
-final = {r["strategy"]: r for r in csv.DictReader(open(sys.argv[2]))}["all"]
-new = not os.path.exists(sys.argv[3])
-with open(sys.argv[3], "a") as f:
+final = {r["strategy"]: r for r in csv.DictReader(open(sys.argv[1]))}["all"]
+new = not os.path.exists(sys.argv[2])
+with open(sys.argv[2], "a") as f:
   if new:
     f.write("epoch,env_steps,test_success_of_epoch,final_policy_success\n")
-  f.write(f"{last['epoch']},{last['env_steps']},{last['test_success']},{final['success_rate']}\n")
+  f.write(f"{sys.argv[3]},{sys.argv[4]},{sys.argv[5]},{final['success_rate']}\n")
 PY
   tail -1 "$out/swing.csv"
 }
@@ -48,7 +56,8 @@ case "${STAGE:-train}" in
   train)
     nvidia-smi --query-gpu=name --format=csv,noheader > "$out/gpu.txt" 2>/dev/null
     timeout -s INT -k 60 540 python3 train.py --env wall --seed "${SEED:-0}" \
-      --time-limit-s "${TRAIN_S:-420}" --checkpoint-every 1000 --out "$run" ${TRAIN_ARGS:-} \
+      --time-limit-s "${TRAIN_S:-420}" --checkpoint-every 1000 --policy-every 1 --out "$run" \
+      ${TRAIN_ARGS:-} \
       > "$out/train.log" 2>&1
     need_run
     sweep ;;
@@ -61,6 +70,14 @@ case "${STAGE:-train}" in
         || { echo "the resume failed: see $out/resume.log" >&2; break; }
       sweep || break
     done ;;
-  *) echo "STAGE must be train or swing" >&2; exit 2 ;;
+  kept)
+    need_run
+    [[ -d "$run/policies" ]] || { echo "$run keeps no policies (train it with --policy-every)" >&2; exit 2; }
+    for epoch in $(ls "$run/policies" | grep -E '^[0-9]+$' | sort -rn); do
+      (( $(date +%s) - t0 < ${DEADLINE_S:-510} )) || break
+      [[ -f "$run/eval_e$epoch/summary.csv" ]] && continue  # swept already
+      sweep "$run/policies/$epoch" "$epoch" || break
+    done ;;
+  *) echo "STAGE must be train, swing or kept" >&2; exit 2 ;;
 esac
 cp "$run/metrics.csv" "$out/metrics.csv"
