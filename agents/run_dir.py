@@ -254,7 +254,8 @@ def _load_checked(run_dir: Path, backend: str, max_envs: int, env_set, restore):
 def slim_run(src: Path, dst: Path) -> tuple[int, int]:
   """Copy the run in src to dst with its latest good checkpoint's replay emptied and shrunk to
   the smallest its settings allow (one cycle of episodes, and one batch): the sweep needs only
-  the weights and the normaliser. Kept policies (policies/) are copied as they are. Returns (epoch, the copy's buffer size)."""
+  the weights and the normaliser. Kept policies (policies/) are copied as they are. Returns
+  (epoch, the copy's buffer size)."""
   import shutil
   import jax
   from agents import checkpoint
