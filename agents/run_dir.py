@@ -175,13 +175,23 @@ def load_policy(run_dir: Path, backend: str, max_envs: int = 0, env_set=(),
   if raw_actor:
     raise RunError(f"{run_dir} is an exported policy, which holds one actor: export the run "
                    "with --raw-actor instead")
+  settings = _config(run_dir)
+  env, agent = _env_and_agent(run_dir, settings, backend, max_envs, env_set)
+  policy, epoch, env_steps = read_exported_policy(run_dir, agent, settings["env"])
+  return env, policy, epoch, env_steps, True
+
+
+def read_exported_policy(policy_dir: Path, agent, env_name: str):
+  """(Policy, epoch, env steps) of an exported policy (POLICY_FILE, checked by its digest)
+  for `agent`, whose networks it must fit; RunError where it is damaged or does not fit."""
   import jax
   import numpy as np
   from flax import serialization
-  settings = _config(run_dir)
-  env, agent = _env_and_agent(run_dir, settings, backend, max_envs, env_set)
+  path = Path(policy_dir) / POLICY_FILE
+  if not path.exists():
+    raise RunError(f"{policy_dir} holds no exported policy ({POLICY_FILE} missing)")
   blob = path.read_bytes()
-  digest = run_dir / (POLICY_FILE + ".sha256")
+  digest = Path(policy_dir) / (POLICY_FILE + ".sha256")
   if not digest.exists() or digest.read_text().strip() != hashlib.sha256(blob).hexdigest():
     raise RunError(f"{path} is damaged or has no {digest.name} (its SHA-256 does not match)")
   ts = agent.state_shapes()
@@ -190,17 +200,17 @@ def load_policy(run_dir: Path, backend: str, max_envs: int = 0, env_set=(),
   try:
     saved = serialization.from_bytes(like, blob)
   except Exception as e:  # msgpack reports a wrong shape or structure in many forms
-    raise RunError(f"{path} does not fit a {settings['env']} policy ({type(e).__name__})") from None
+    raise RunError(f"{path} does not fit a {env_name} policy ({type(e).__name__})") from None
   shapes = lambda tree: [getattr(x, "shape", None) for x in jax.tree.leaves(tree)]
   if shapes(saved["actor_params"]) != shapes(like["actor_params"]) or \
       shapes(saved["norm_o"]) != shapes(like["norm_o"]):
-    raise RunError(f"{path} does not fit a {settings['env']} policy (other network shapes)")
+    raise RunError(f"{path} does not fit a {env_name} policy (other network shapes)")
   leaves = jax.tree.leaves((saved["actor_params"], saved["norm_o"], saved["norm_g"]))
   if not all(np.isfinite(np.asarray(x)).all() for x in leaves):
     raise RunError(f"{path} holds non-finite weights")
   policy = agent.policy(ts).replace(actor_params=saved["actor_params"],
                                     norm_o=saved["norm_o"], norm_g=saved["norm_g"])
-  return env, policy, int(saved["epoch"]), int(saved["env_steps"]), True
+  return policy, int(saved["epoch"]), int(saved["env_steps"])
 
 
 def load_run(run_dir: Path, backend: str, max_envs: int = 0, env_set=(),

@@ -12,14 +12,14 @@ import numpy as np
 from agents.unroll import box_path, episode_summaries, reset, trajectory, unroll
 
 
-def make_chunk_fn(env, chunk: int, record: bool = False, constrain=lambda x: x,
-                  progress: float = 0.0):
-  """fn(policy, key) -> (per-episode columns, per-step records or None) for `chunk` episodes
-  of the deterministic agents.policy.Policy; `constrain` places the batch arrays (sharding
-  over devices); targets come from the region at global env step `progress`."""
+def make_chunk_fn(env, chunk: int, record: bool = False, constrain=lambda x: x):
+  """fn(policy, key, progress=0.0) -> (per-episode columns, per-step records or None) for
+  `chunk` episodes of the deterministic agents.policy.Policy; `constrain` places the batch
+  arrays (sharding over devices); targets come from the region at global env step `progress`
+  (an argument, so that one program serves policies of any epoch)."""
   origin = jnp.asarray(env.scene.init_grip_pos, jnp.float32)
 
-  def run(policy, key):
+  def run(policy, key, progress=0.0):
     state = reset(env, key, chunk, progress, constrain)
     act = lambda obs, _: policy.act(obs["observation"], obs["desired_goal"])
     final, steps = unroll(env, state, act, constrain=constrain)
@@ -42,13 +42,15 @@ def make_chunk_fn(env, chunk: int, record: bool = False, constrain=lambda x: x,
 
 
 def sweep(env, policy, episodes: int, chunk: int, key, record_steps: int, on_chunk=None,
-          mesh=None, timing: dict | None = None, progress: float = 0.0):
+          mesh=None, timing: dict | None = None, progress: float = 0.0, programs=None):
   """Columns of `episodes` episodes (numpy), and per-step records of the first record_steps.
   With a mesh, each chunk's episodes are sharded over its devices. `timing`, if given, gets
   compile_s, start (perf_counter when the sweep begins, after compile) and sweep_s (the
   episodes after compile, host transfers included). on_chunk(done, total), if given, is
   called after each chunk is fetched. progress: the global env step whose target region the
-  episodes sample (the moving and expanding target experiments)."""
+  episodes sample (the moving and expanding target experiments). The compiled chunk programs
+  land in timing["programs"]; passed back as `programs` to a sweep of another policy of the
+  same run (same episodes, chunk and record_steps), they are not compiled again."""
   timing = {} if timing is None else timing
   from agents import sharding
   shards = sharding.n_shards(mesh)
@@ -58,16 +60,18 @@ def sweep(env, policy, episodes: int, chunk: int, key, record_steps: int, on_chu
   if mesh is not None:  # the weights on every device of the mesh
     replicated = jax.sharding.NamedSharding(mesh, jax.sharding.PartitionSpec())
     policy = jax.device_put(policy, replicated)
-  fns = [jax.jit(make_chunk_fn(env, chunk, record=rec, constrain=constrain,
-                               progress=progress))
-         for rec in ([False, True] if record_steps > 0 else [False])]
-  # compiled ahead, side by side (XLA compiles release the GIL), so the sweep is timed alone
+  progress = jnp.float32(progress)
   t0 = time.perf_counter()
-  with concurrent.futures.ThreadPoolExecutor(len(fns)) as pool:
-    compiled = list(pool.map(lambda f: f.lower(policy, key).compile(), fns))
-  env.physics.build_kernels()  # warp's kernels: a compile, not part of the sweep
+  if programs is None:
+    fns = [jax.jit(make_chunk_fn(env, chunk, record=rec, constrain=constrain))
+           for rec in ([False, True] if record_steps > 0 else [False])]
+    # compiled ahead, side by side (XLA compiles release the GIL), so the sweep is timed alone
+    with concurrent.futures.ThreadPoolExecutor(len(fns)) as pool:
+      programs = list(pool.map(lambda f: f.lower(policy, key, progress).compile(), fns))
+    env.physics.build_kernels()  # warp's kernels: a compile, not part of the sweep
   timing["compile_s"] = time.perf_counter() - t0
-  run, run_rec = compiled[0], (compiled[1] if len(compiled) > 1 else None)
+  timing["programs"] = programs
+  run, run_rec = programs[0], (programs[1] if len(programs) > 1 else None)
   t0 = timing["start"] = time.perf_counter()
   # the chunks' keys and programs, planned ahead so that chunk i+1 is dispatched before
   # chunk i is fetched: the GPU never waits for the host's copy
@@ -77,9 +81,9 @@ def sweep(env, policy, episodes: int, chunk: int, key, record_steps: int, on_chu
     plan.append((run_rec if (run_rec is not None and start < record_steps) else run, sub, start))
     start += chunk
   cols, recs = [], []
-  pending = plan[0][0](policy, plan[0][1])
+  pending = plan[0][0](policy, plan[0][1], progress)
   for i, (_, _, start) in enumerate(plan):
-    nxt = plan[i + 1][0](policy, plan[i + 1][1]) if i + 1 < len(plan) else None
+    nxt = plan[i + 1][0](policy, plan[i + 1][1], progress) if i + 1 < len(plan) else None
     c, r = jax.device_get(pending)
     pending = nxt
     take = min(chunk, episodes - start)

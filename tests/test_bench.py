@@ -416,3 +416,59 @@ def test_replay_heights_tables_the_replay_and_fresh_exploration_of_a_run(tmp_pat
   assert tables["greedy"] == tables["again"]  # one seed: the same episodes and actions
   # the same targets either way (the seed draws them), other actions
   assert [r["episodes"] for r in tables["random"]] == [r["episodes"] for r in tables["greedy"]]
+
+
+def test_kept_policy_sweep_sweeps_each_kept_policy_as_eval_does_then_tests_the_pick(
+    tmp_path, capsys):
+  """Every kept policy, newest first, on one compiled program, scores what eval.py scores
+  for it on the same episodes; the pick by success and the newest are swept again on fresh
+  episodes; --newest limits the sweeps; a run without kept policies is refused in one line;
+  the CSV draws as a plot."""
+  import eval as evaluate
+  import kept_policy_sweep
+  import numpy as np
+  import train
+  from evaluation import tables
+  from tiny_runs import tiny_args
+  run = tmp_path / "run"
+  assert train.main(tiny_args(run, total_steps=300, batch_size=128, policy_every=1)) == 0
+  out = tmp_path / "kept.csv"
+  assert kept_policy_sweep.main(kept_policy_sweep.Args(
+      str(run), episodes=6, chunk=4, backend="native", test_episodes=5, csv=str(out))) == 0
+  rows = list(csv.DictReader(open(out)))
+  selection = [r for r in rows if r["role"] == "selection"]
+  assert [int(r["epoch"]) for r in selection] == [3, 2, 1]
+  peaks = set()
+  for r in selection:  # the same figures as eval.py's own sweep of that policy
+    e = r["epoch"]
+    assert evaluate.main([str(run / "policies" / e), "--episodes", "6", "--chunk", "4",
+                          "--record-steps", "0", "--backend", "native",
+                          "--out", str(tmp_path / f"eval_{e}")]) == 0
+    whole = {s["strategy"]: s for s in csv.DictReader(open(tmp_path / f"eval_{e}" /
+                                                           "summary.csv"))}["all"]
+    assert float(r["success"]) == float(whole["success_rate"])
+    assert float(r["mean_return"]) == pytest.approx(float(whole["mean_return"]), abs=1e-3)
+    metrics = list(csv.DictReader(open(run / "metrics.csv")))
+    assert float(r["test_success_of_epoch"]) == float(metrics[int(e) - 1]["test_success"])
+    episodes = tables.read_parquet(tmp_path / f"eval_{e}" / "episodes.parquet")
+    assert float(r["mean_box_peak_height"]) == pytest.approx(
+        float(np.mean(episodes["box_peak_height"])), abs=1e-5)
+    peaks.add(r["mean_box_peak_height"])
+  assert len(peaks) == 3  # three policies, not one swept three times
+  best = max(selection, key=lambda r: float(r["success"]))  # the first of ties: the newest
+  tests = [r for r in rows if r["role"].startswith("test")]
+  assert tests[0]["role"] == "test_best" and tests[0]["epoch"] == best["epoch"]
+  assert [int(r["episodes"]) for r in tests] == [5] * len(tests)
+  assert all(int(r["seed"]) == 54321 for r in tests)
+  assert len(tests) == (1 if best["epoch"] == "3" else 2)
+  assert kept_policy_sweep.main(kept_policy_sweep.Args(
+      str(run), episodes=4, chunk=4, backend="native", newest=1, csv=str(out))) == 0
+  assert [r["epoch"] for r in csv.DictReader(open(out))] == ["3"]
+  capsys.readouterr()
+  with pytest.raises(SystemExit, match="keeps no policies"):
+    kept_policy_sweep.main(kept_policy_sweep.Args(str(tmp_path), backend="native"))
+  png = tmp_path / "kept.png"
+  assert kept_policy_sweep.plot(kept_policy_sweep.PlotArgs((f"tiny={out}",), str(png))) == 0
+  assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+  with pytest.raises(SystemExit, match="LABEL=PATH"):
+    kept_policy_sweep.plot(kept_policy_sweep.PlotArgs((str(out),), str(png)))

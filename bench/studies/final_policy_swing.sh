@@ -7,7 +7,9 @@
 #   STAGE=swing bash bench/studies/final_policy_swing.sh   # + one epoch and a sweep, until DEADLINE_S
 # or one command, since STAGE=train keeps every epoch's policy (train.py --policy-every 1):
 #   TRAIN_S=300 STAGE=train bash ... && DEADLINE_S=150 STAGE=kept bash ...
-# STAGE=kept sweeps the run's kept policies (RUN/policies/EPOCH), newest first, until DEADLINE_S.
+# STAGE=kept sweeps the run's kept policies (RUN/policies/EPOCH), newest first, until DEADLINE_S,
+# in one process (bench/kept_policy_sweep.py: kept.csv, kept.log), then the best of them and
+# the newest again over TEST_EPISODES (500000) fresh episodes.
 # STAGE=swing and STAGE=kept take any run directory (RUN=DIR), e.g. a CPU run with
 # EVAL_BACKEND=native.
 # Env: SEED (0), TRAIN_S (420), EPISODES (100000 per sweep, warp), DEADLINE_S (510: no new epoch
@@ -70,14 +72,13 @@ case "${STAGE:-train}" in
         || { echo "the resume failed: see $out/resume.log" >&2; break; }
       sweep || break
     done ;;
-  kept)
+  kept)  # every kept policy on one compiled program (bench/kept_policy_sweep.py)
     need_run
-    [[ -d "$run/policies" ]] || { echo "$run keeps no policies (train it with --policy-every)" >&2; exit 2; }
-    for epoch in $(ls "$run/policies" | grep -E '^[0-9]+$' | sort -rn); do
-      (( $(date +%s) - t0 < ${DEADLINE_S:-510} )) || break
-      [[ -f "$run/eval_e$epoch/summary.csv" ]] && continue  # swept already
-      sweep "$run/policies/$epoch" "$epoch" || break
-    done ;;
+    python3 bench/kept_policy_sweep.py "$run" --episodes "${EPISODES:-100000}" \
+      --backend "${EVAL_BACKEND:-warp}" --deadline-s "${DEADLINE_S:-510}" \
+      --test-episodes "${TEST_EPISODES:-500000}" --csv "$out/kept.csv" 2> "$out/kept.log" \
+      || { echo "the sweep of the kept policies failed: see $out/kept.log" >&2; exit 1; }
+    tail -3 "$out/kept.log" ;;
   *) echo "STAGE must be train, swing or kept" >&2; exit 2 ;;
 esac
 cp "$run/metrics.csv" "$out/metrics.csv"
