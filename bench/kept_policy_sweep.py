@@ -28,8 +28,8 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from agents import run_dir as runs  # noqa: E402
 
 FIELDS = ("role", "epoch", "env_steps", "test_success_of_epoch", "episodes", "seed",
-          "success", "mean_return", "mean_box_peak_height", "grab_share", "punch_share", "push_share", "none_share", "physics_faults",
-          "sweep_s")
+          "success", "mean_return", "mean_box_peak_height", "grab_share", "punch_share",
+          "push_share", "none_share", "physics_faults", "sweep_s")
 
 
 @dataclasses.dataclass
