@@ -198,10 +198,14 @@ PAPER_PRESET = AgentConfig(num_envs=38, n_cycles=50, n_batches=40, batch_size=19
 SAMPLE_EFFICIENT = AgentConfig(num_envs=16, num_test_envs=40, n_cycles=20, n_batches=64,
                                batch_size=256, buffer_size=1_000_000, target_update_every=0,
                                critic_layer_norm=True, policy_average=0.9)
-# The native default since 2026-12-15: the same settings, the best success per minute found on
-# the 2-core CPU too (0.25 over 20,000 episodes at 5.4M steps, about 90 minutes of one core;
-# the earlier defaults, 64 envs x 32 gradient steps: 0.12 at 10M, about 0.15 at 100M).
-NATIVE_DEFAULTS = SAMPLE_EFFICIENT
+# The native default since 2026-12-25: the same with twice the gradient steps (128 x 256 a
+# cycle, 34 samples per stored transition), the best final policy found within 10M env steps
+# and 3 hours of the 2-core CPU: Wall 0.367 and 0.322 over 20,000 native episodes (seeds 0 and
+# 1, both cores of the AVX-512 EPYC, 112-131 min), where 64 x 256 gave 0.286 and 0.327 in
+# 110-111 min (RESULTS.md, "Twice the gradient steps on the CPU"). 64 x 256 (the default from
+# 2026-12-15: 0.25 at 5.4M steps, where the 64 envs x 32 before it had 0.12 at 10M) stays
+# `sample_efficient`, ahead per minute before 8M steps.
+NATIVE_DEFAULTS = SAMPLE_EFFICIENT.replace(n_batches=128)
 # The best measured over both Fetch tasks (PickAndPlace and Slide on the 2-core CPU, seeds 0
 # and 1, 2M steps, RESULTS.md): 4 envs a cycle and 50 cycles of 40 x 256 gradient steps (51
 # samples per stored transition of a 50-step episode, where the native default's 20 gave

@@ -361,6 +361,10 @@ def test_presets_start_the_cli_and_a_flag_still_overrides_them(tmp_path):
       FETCH.replace(random_eps=0.1)
   assert train.parse_args(base + ["--preset", "fetch", "--random-eps-range", "0", "0.3"]).agent \
       == FETCH.replace(random_eps_range=(0.0, 0.3))
+  # the native default: sample_efficient with twice its gradient steps (RESULTS.md, "Twice the
+  # gradient steps on the CPU")
+  assert preset("default", "native") == SAMPLE_EFFICIENT.replace(n_batches=128)
+  assert SAMPLE_EFFICIENT.n_batches == 64 and train.parse_args(base).agent.n_batches == 128
   assert preset("default", "warp") == GPU_DEFAULTS and GPU_DEFAULTS.critic_layer_norm
   assert (GPU_DEFAULTS.num_envs, GPU_DEFAULTS.n_batches, GPU_DEFAULTS.batch_size,
           GPU_DEFAULTS.policy_average) == (2048, 1000, 8192, 0.9)
