@@ -117,21 +117,23 @@ def main(args: Args) -> int:
   try:
     settings = runs.read_config(run_dir)
     backend = resolve_backend(args.backend, max_envs=1, n_devices=1)
-  except Exception as e:  # a bad config or backend: one line
+    chunk = args.chunk or (8192 if backend in ("mjx", "warp") else 512)
+    env, agent = runs.make_env_and_agent(
+        settings, backend, max_envs=min(chunk, max(args.episodes, args.test_episodes)))
+  except Exception as e:  # a bad config, backend or scene setting: one line
     raise SystemExit(f"{type(e).__name__}: {e}") from None
-  chunk = args.chunk or (8192 if backend in ("mjx", "warp") else 512)
-  env, agent = runs.make_env_and_agent(settings, backend,
-                                       max_envs=min(chunk, max(args.episodes,
-                                                               args.test_episodes)))
   curve = epoch_test_success(run_dir)
   out = Path(args.csv) if args.csv else run_dir / "kept_sweep.csv"
   out.parent.mkdir(parents=True, exist_ok=True)
-  programs = {}  # (episodes, chunk) -> the compiled chunk programs
+  programs = {}  # episodes per chunk -> the compiled chunk programs
   t0, rows = time.perf_counter(), []
 
   def run(role: str, epoch: int, episodes: int, seed: int) -> dict:
-    policy, _, env_steps = runs.read_exported_policy(
-        run_dir / runs.POLICIES_DIR / str(epoch), agent, settings["env"])
+    try:
+      policy, _, env_steps = runs.read_exported_policy(
+          run_dir / runs.POLICIES_DIR / str(epoch), agent, settings["env"])
+    except runs.RunError as e:  # a damaged kept policy: one line, the rows so far kept
+      raise SystemExit(f"epoch {epoch}: {e}") from None
     timing = {}
     size = min(chunk, episodes)
     cols, _ = sweep.sweep(env, policy, episodes, size, jax.random.PRNGKey(seed), 0,

@@ -438,6 +438,7 @@ def test_kept_policy_sweep_sweeps_each_kept_policy_as_eval_does_then_tests_the_p
   rows = list(csv.DictReader(open(out)))
   selection = [r for r in rows if r["role"] == "selection"]
   assert [int(r["epoch"]) for r in selection] == [3, 2, 1]
+  metrics = list(csv.DictReader(open(run / "metrics.csv")))
   peaks = set()
   for r in selection:  # the same figures as eval.py's own sweep of that policy
     e = r["epoch"]
@@ -448,7 +449,6 @@ def test_kept_policy_sweep_sweeps_each_kept_policy_as_eval_does_then_tests_the_p
                                                            "summary.csv"))}["all"]
     assert float(r["success"]) == float(whole["success_rate"])
     assert float(r["mean_return"]) == pytest.approx(float(whole["mean_return"]), abs=1e-3)
-    metrics = list(csv.DictReader(open(run / "metrics.csv")))
     assert float(r["test_success_of_epoch"]) == float(metrics[int(e) - 1]["test_success"])
     episodes = tables.read_parquet(tmp_path / f"eval_{e}" / "episodes.parquet")
     assert float(r["mean_box_peak_height"]) == pytest.approx(
@@ -467,6 +467,12 @@ def test_kept_policy_sweep_sweeps_each_kept_policy_as_eval_does_then_tests_the_p
   capsys.readouterr()
   with pytest.raises(SystemExit, match="keeps no policies"):
     kept_policy_sweep.main(kept_policy_sweep.Args(str(tmp_path), backend="native"))
+  blob = run / "policies" / "2" / "policy.msgpack"
+  blob.write_bytes(blob.read_bytes()[:-8])  # a damaged kept policy ends the sweep in one line
+  with pytest.raises(SystemExit, match="epoch 2: .*damaged"):
+    kept_policy_sweep.main(kept_policy_sweep.Args(
+        str(run), episodes=4, chunk=4, backend="native", csv=str(out)))
+  assert [r["epoch"] for r in csv.DictReader(open(out))] == ["3"]  # the sweep before it kept
   png = tmp_path / "kept.png"
   assert kept_policy_sweep.plot(kept_policy_sweep.PlotArgs((f"tiny={out}",), str(png))) == 0
   assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
