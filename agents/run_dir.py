@@ -140,18 +140,38 @@ def write_policy(out: Path, settings: dict, policy, epoch: int, env_steps: int) 
 
 def keep_policy(run_dir: Path, settings: dict, policy, epoch: int, env_steps: int) -> Path:
   """The policy of `epoch` written to run_dir/policies/EPOCH (write_policy's files), whole or
-  not at all: it is written beside and renamed into place, replacing one a resume passes
-  again. Returns its directory."""
+  not at all: it is written beside and renamed into place; one a resume passes again is first
+  renamed aside (.EPOCH.old) and removed after, so that a kill at any point leaves a whole
+  policy of that epoch (kept_policy_dirs reads one set aside). Returns its directory."""
   import shutil
   kept = Path(run_dir) / POLICIES_DIR
   kept.mkdir(parents=True, exist_ok=True)
-  final, tmp = kept / str(epoch), kept / f".{epoch}.tmp"
+  final, tmp, aside = kept / str(epoch), kept / f".{epoch}.tmp", kept / f".{epoch}.old"
   shutil.rmtree(tmp, ignore_errors=True)
   tmp.mkdir()
   write_policy(tmp, settings, policy, epoch, env_steps)
-  shutil.rmtree(final, ignore_errors=True)
+  if final.exists():
+    shutil.rmtree(aside, ignore_errors=True)
+    final.rename(aside)
   tmp.rename(final)
+  shutil.rmtree(aside, ignore_errors=True)
   return final
+
+
+def kept_policy_dirs(run_dir: Path) -> dict[int, Path]:
+  """The run's whole kept policies by epoch: policies/EPOCH, or where a kill in keep_policy
+  left none, the one it had set aside (.EPOCH.old); unfinished .EPOCH.tmp folders left out."""
+  kept = Path(run_dir) / POLICIES_DIR
+  found = {}
+  if not kept.is_dir():
+    return found
+  for p in kept.iterdir():
+    name = p.name[1:-len(".old")] if p.name.startswith(".") and p.name.endswith(".old") \
+        else p.name
+    if name.isdigit() and (p / POLICY_FILE).exists():
+      if p.name == name or int(name) not in found:
+        found[int(name)] = p
+  return found
 
 
 def _policy_of(agent, weights, raw_actor: bool):

@@ -68,17 +68,16 @@ class PlotArgs:
   """Figure title."""
 
 
-def kept_epochs(run_dir: Path) -> list[int]:
-  """Epochs of the run's whole kept policies, newest first (unfinished .E.tmp folders left out)."""
+def kept_epochs(run_dir: Path) -> dict[int, Path]:
+  """The run's whole kept policies (runs.kept_policy_dirs), newest first."""
   kept = run_dir / runs.POLICIES_DIR
   if not kept.is_dir():
     raise SystemExit(f"{run_dir} keeps no policies ({kept} missing): train it with "
                      "--policy-every N")
-  epochs = sorted((int(p.name) for p in kept.iterdir()
-                   if p.name.isdigit() and (p / runs.POLICY_FILE).exists()), reverse=True)
-  if not epochs:
+  dirs = runs.kept_policy_dirs(run_dir)
+  if not dirs:
     raise SystemExit(f"{kept} holds no whole kept policy")
-  return epochs
+  return dict(sorted(dirs.items(), reverse=True))
 
 
 def epoch_test_success(run_dir: Path) -> dict[int, float]:
@@ -112,8 +111,8 @@ def main(args: Args) -> int:
   run_dir = Path(args.run_dir)
   if args.episodes < 1 or args.newest < 0 or args.test_episodes < 0:
     raise SystemExit("--episodes must be at least 1, --newest and --test-episodes at least 0")
-  epochs = kept_epochs(run_dir)
-  epochs = epochs[:args.newest] if args.newest else epochs
+  kept = kept_epochs(run_dir)
+  epochs = list(kept)[:args.newest] if args.newest else list(kept)
   try:
     settings = runs.read_config(run_dir)
     backend = resolve_backend(args.backend, max_envs=1, n_devices=1)
@@ -130,8 +129,7 @@ def main(args: Args) -> int:
 
   def run(role: str, epoch: int, episodes: int, seed: int) -> dict:
     try:
-      policy, _, env_steps = runs.read_exported_policy(
-          run_dir / runs.POLICIES_DIR / str(epoch), agent, settings["env"])
+      policy, _, env_steps = runs.read_exported_policy(kept[epoch], agent, settings["env"])
     except runs.RunError as e:  # a damaged kept policy: one line, the rows so far kept
       raise SystemExit(f"epoch {epoch}: {e}") from None
     timing = {}

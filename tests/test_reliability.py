@@ -370,6 +370,42 @@ def test_an_exported_policy_is_small_evaluates_as_its_run_and_is_verified(two_ep
   assert len(errors) == 1 and "damaged" in errors[0]
 
 
+def test_a_kill_while_a_kept_policy_is_replaced_leaves_the_old_one_whole(tmp_path, monkeypatch):
+  """keep_policy replacing an epoch's policy (a resume passing it again) sets the old one aside
+  before the new one is renamed in: killed between the two renames, the old policy is still
+  found whole (kept_policy_dirs, and the kept sweep's listing); the next keep of that epoch
+  leaves the new policy alone, with nothing set aside or unfinished."""
+  import types
+  from agents import run_dir as runs
+  import bench.kept_policy_sweep as kept_sweep
+  policy = lambda v: types.SimpleNamespace(actor_params={"w": np.full(3, v, np.float32)},
+                                           norm_o={"mean": np.zeros(2)}, norm_g={})
+  blob = lambda d: (d / runs.POLICY_FILE).read_bytes()
+  first = runs.keep_policy(tmp_path, {"env": "reach"}, policy(1.0), 3, 100)
+  old = blob(first)
+  real_rename, renames = Path.rename, []
+
+  def killed_on_the_second(self, target):
+    renames.append(Path(target).name)
+    if len(renames) == 2:  # .3.tmp -> 3, after 3 -> .3.old
+      raise KeyboardInterrupt
+    return real_rename(self, target)
+  runs.keep_policy(tmp_path, {"env": "reach"}, policy(2.0), 4, 200)
+  monkeypatch.setattr(Path, "rename", killed_on_the_second)
+  with pytest.raises(KeyboardInterrupt):
+    runs.keep_policy(tmp_path, {"env": "reach"}, policy(5.0), 3, 100)
+  monkeypatch.undo()
+  assert renames == [".3.old", "3"]
+  kept = tmp_path / runs.POLICIES_DIR
+  assert not (kept / "3").exists() and (kept / ".3.old").is_dir() and (kept / ".3.tmp").is_dir()
+  dirs = runs.kept_policy_dirs(tmp_path)
+  assert sorted(dirs) == [3, 4] and dirs[3].name == ".3.old" and blob(dirs[3]) == old
+  assert list(kept_sweep.kept_epochs(tmp_path)) == [4, 3]
+  runs.keep_policy(tmp_path, {"env": "reach"}, policy(5.0), 3, 100)
+  assert sorted(p.name for p in kept.iterdir()) == ["3", "4"]
+  assert blob(kept / "3") != old and runs.kept_policy_dirs(tmp_path)[3] == kept / "3"
+
+
 def test_policy_every_keeps_each_epochs_test_policy_whole(tmp_path, capsys):
   """--policy-every 1 keeps every epoch's test policy in RUN/policies/EPOCH (no partial
   folder left): each is the policy of that epoch's checkpoint and sweeps as the run does; a

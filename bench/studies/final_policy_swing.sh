@@ -22,16 +22,17 @@ run="${RUN:-${RUNS:-/tmp/runs}/wall_swing_s${SEED:-0}}"
 mkdir -p "$out"
 export PYTHONUNBUFFERED=1 XLA_PYTHON_CLIENT_PREALLOCATE=false
 t0=$(date +%s)
-last() {  # FIELD [ROW]: a field of metrics.csv's last row (ROW -2: the one before), as an integer
-  python3 -c "import csv, sys; print(int(float(list(csv.DictReader(open(sys.argv[1])))[int(sys.argv[3])][sys.argv[2]])))" \
-    "$run/metrics.csv" "$1" "${2:--1}"
+metric() {  # FIELD ROW: a field of a metrics.csv row: ROW -1 the last, -2 the one before, eN epoch N
+  python3 -c "
+import csv, sys
+rows = list(csv.DictReader(open(sys.argv[1])))
+key = sys.argv[3]
+row = next(r for r in rows if r['epoch'] == key[1:]) if key[0] == 'e' else rows[int(key)]
+print(row[sys.argv[2]])" "$run/metrics.csv" "$1" "$2"
 }
+last() { python3 -c "print(int(float('$(metric "$1" "${2:--1}")')))"; }  # FIELD [ROW], an integer
 need_run() {
   [[ -f "$run/metrics.csv" ]] || { echo "no run at $run (metrics.csv missing): train it first (STAGE=train) or set RUN" >&2; exit 2; }
-}
-row() {  # EPOCH FIELD: a field of metrics.csv's row of that epoch
-  python3 -c "import csv, sys; print(next(r[sys.argv[3]] for r in csv.DictReader(open(sys.argv[1])) if int(r['epoch']) == int(sys.argv[2])))" \
-    "$run/metrics.csv" "$1" "$2"
 }
 sweep() {  # [POLICY EPOCH]: a policy (default the run's final one) over EPISODES episodes; one row of swing.csv
   local policy="${1:-$run}" epoch="${2:-$(last epoch)}"
@@ -42,8 +43,8 @@ sweep() {  # [POLICY EPOCH]: a policy (default the run's final one) over EPISODE
   python3 bench/episode_digest.py "$run/eval_e$epoch/episodes.parquet" "$out/e$epoch" \
     >> "$out/eval_e$epoch.log" 2>&1
   rm -f "$run/eval_e$epoch/episodes.parquet" "$out/e${epoch}_episodes.parquet"  # the tables suffice
-  python3 - "$out/summary_e$epoch.csv" "$out/swing.csv" "$epoch" "$(row "$epoch" env_steps)" \
-    "$(row "$epoch" test_success)" <<'PY'
+  python3 - "$out/summary_e$epoch.csv" "$out/swing.csv" "$epoch" "$(metric env_steps "e$epoch")" \
+    "$(metric test_success "e$epoch")" <<'PY'
 import csv, os, sys
 final = {r["strategy"]: r for r in csv.DictReader(open(sys.argv[1]))}["all"]
 new = not os.path.exists(sys.argv[2])
