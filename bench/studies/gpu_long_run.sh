@@ -6,6 +6,7 @@
 #   STAGE=train TRAIN_S=450 bash bench/studies/gpu_long_run.sh   # a fresh machine: compile + 450 s
 #   STAGE=more TRAIN_S=530 bash bench/studies/gpu_long_run.sh    # resume for 530 s more
 #   STAGE=final TRAIN_S=300 KEPT_S=120 bash bench/studies/gpu_long_run.sh   # resume, then sweeps
+#   STAGE=once TRAIN_S=390 bash bench/studies/gpu_long_run.sh   # one command: train, then sweeps
 # Env: ENV (wall), SEED (0), TOTAL (100000000 env steps), TRAIN_S (seconds of training in this
 # command), POLICY_EVERY (5), RUN (default /tmp/runs/ENV_long_sSEED), EPISODES (500000, the final
 # policy's sweep), KEPT_EPISODES (100000 each kept policy), KEPT_S (seconds for the kept sweep,
@@ -25,7 +26,7 @@ archive() { tar czf "$out/long.tgz" -C "$(dirname "$work")" "$(basename "$work")
 # Ctrl-C 90 s after the limit at the latest: the epoch in flight ends and checkpoints
 limit=$(( train_s + 90 ))
 case "$stage" in
-  train)
+  train|once)
     nvidia-smi --query-gpu=name,memory.total --format=csv,noheader > "$work/gpu.txt" 2>/dev/null
     timeout -s INT -k 60 "$limit" python3 train.py --env "$env_name" --seed "$seed" \
       --total-steps "${TOTAL:-100000000}" --time-limit-s "$train_s" --checkpoint-every 1000 \
@@ -36,14 +37,14 @@ case "$stage" in
     n=$(( $(ls "$work"/train_*.log 2>/dev/null | wc -l) + 1 ))
     timeout -s INT -k 60 "$limit" python3 train.py --resume --out "$run" \
       --time-limit-s "$train_s" > "$work/train_$n.log" 2>&1 ;;
-  *) echo "STAGE must be train, more or final" >&2; exit 2 ;;
+  *) echo "STAGE must be train, more, final or once" >&2; exit 2 ;;
 esac
 echo "stage $stage: train.py exited $?" >> "$work/stages.log"
 cp "$run/metrics.csv" "$work/metrics.csv"
 rm -rf "$work/policy" && python3 eval.py export "$run" --out "$work/policy" > /dev/null 2>&1
 archive
 tail -n 3 "$(ls -t "$work"/train_*.log | head -1)"
-if [[ "$stage" == final ]]; then
+if [[ "$stage" == final || "$stage" == once ]]; then
   python3 eval.py "$run" --episodes "${EPISODES:-500000}" --record-steps 0 \
     --backend "${EVAL_BACKEND:-warp}" --out "$run/eval_final" > "$work/eval_final.log" 2>&1
   cp "$run/eval_final/summary.csv" "$work/summary_final.csv"
