@@ -162,16 +162,15 @@ def kept_policy_dirs(run_dir: Path) -> dict[int, Path]:
   """The run's whole kept policies by epoch: policies/EPOCH, or where a kill in keep_policy
   left none, the one it had set aside (.EPOCH.old); unfinished .EPOCH.tmp folders left out."""
   kept = Path(run_dir) / POLICIES_DIR
-  found = {}
-  if not kept.is_dir():
-    return found
-  for p in kept.iterdir():
-    name = p.name[1:-len(".old")] if p.name.startswith(".") and p.name.endswith(".old") \
-        else p.name
-    if name.isdigit() and (p / POLICY_FILE).exists():
-      if p.name == name or int(name) not in found:
-        found[int(name)] = p
-  return found
+  placed, aside = {}, {}
+  for p in (kept.iterdir() if kept.is_dir() else ()):
+    if not (p / POLICY_FILE).exists():
+      continue
+    if p.name.isdigit():
+      placed[int(p.name)] = p
+    elif p.name.startswith(".") and p.name.endswith(".old") and p.name[1:-4].isdigit():
+      aside[int(p.name[1:-4])] = p
+  return {**aside, **placed}
 
 
 def _policy_of(agent, weights, raw_actor: bool):
